@@ -1,0 +1,1 @@
+//! The fixed-size Hamiltonian-eigenvector Riccati solver (being written).

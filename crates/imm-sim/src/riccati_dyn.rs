@@ -1,0 +1,1 @@
+//! Dynamic-size Riccati solver (being written).

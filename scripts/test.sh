@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Runs every test of the project: the README's test command, and what CI runs (.ci/run).
+# Installs what it needs itself (rustup components and targets).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+step() { printf '\n==> %s\n' "$*"; }
+
+step "toolchain"
+rustup component add rustfmt clippy >/dev/null 2>&1 || true
+rustup target add thumbv7em-none-eabihf
+
+step "format"
+cargo fmt --all -- --check
+
+step "clippy"
+cargo clippy --workspace --all-targets -- -D warnings
+
+step "tests"
+cargo test --workspace
+
+step "docs"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
+
+step "no_std core for thumbv7em-none-eabihf (imm-core alone)"
+cargo build -p imm-core --release --target thumbv7em-none-eabihf
+
+echo
+echo "all checks passed"
