@@ -1,6 +1,9 @@
 //! The injection-axis model: Jacobians (analytic = automatic = finite differences), f32 vs f64,
 //! the analytic steady state, and parameter validation.
 
+// 3.14 V is the drive limit u_max (eq. 3), not an approximation of pi.
+#![allow(clippy::approx_constant)]
+
 use imm_control::core::plant::{ImmParams, ImmServo, ParameterError, Plant};
 use imm_control::core::{StateScaling, auto_jacobian, rk4_step};
 use nalgebra::{SMatrix, SVector};

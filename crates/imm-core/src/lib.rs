@@ -9,6 +9,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`scalar`] | the scalar bound [`Real`] (f32 and f64) |
+//! | [`control`] | the optimal robust tracking controller [`RobustTracker`] (eqs. 15-25) |
 //! | [`plant`] | the [`Plant`] abstraction and the injection axis [`ImmServo`], model (7) |
 //! | [`integrate`] | fixed-step classical Runge-Kutta (RK4) |
 //! | [`jacobian`] | linearisation: analytic (eq. 16, corrected) and automatic (dual numbers) |
@@ -26,6 +27,7 @@
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 
+pub mod control;
 pub mod dual;
 pub mod flatness;
 pub mod integrate;
@@ -36,12 +38,17 @@ pub mod riccati;
 pub mod scalar;
 pub mod scaling;
 
+pub use control::{Design, DesignError, GainPolicy, RobustTracker, TickOutput, TickStatus};
 pub use dual::Dual;
 pub use flatness::FlatReference;
 pub use integrate::{rk4_step, rk4_substeps};
 pub use jacobian::{Linearization, auto_jacobian};
 pub use plant::{ImmParams, ImmServo, ParameterError, Plant, PlantScalar};
 pub use reference::{FlatSample, ProfileError, Stage, VelocityProfile};
+pub use riccati::{
+    Diagnostics, Options, RhoBracket, RiccatiError, Solution, hinf_quadratic, lqr_quadratic,
+    min_rho, refine_care, solve_care,
+};
 pub use scalar::Real;
 pub use scaling::StateScaling;
 

@@ -18,6 +18,8 @@ pub trait Real:
     const MAX: Self;
     /// Smallest positive normal value.
     const MIN_POSITIVE: Self;
+    /// Not a number (marks "no value" in diagnostics).
+    const NAN: Self;
 
     /// Converts from `f64`, rounding to nearest for `f32`.
     fn of_f64(v: f64) -> Self;
@@ -31,6 +33,7 @@ impl Real for f64 {
     const EPSILON: Self = f64::EPSILON;
     const MAX: Self = f64::MAX;
     const MIN_POSITIVE: Self = f64::MIN_POSITIVE;
+    const NAN: Self = f64::NAN;
     #[inline(always)]
     fn of_f64(v: f64) -> Self {
         v
@@ -49,6 +52,7 @@ impl Real for f32 {
     const EPSILON: Self = f32::EPSILON;
     const MAX: Self = f32::MAX;
     const MIN_POSITIVE: Self = f32::MIN_POSITIVE;
+    const NAN: Self = f32::NAN;
     #[inline(always)]
     fn of_f64(v: f64) -> Self {
         v as f32

@@ -3,4 +3,22 @@
 //! The std side of imm-control: closed-loop simulation of the injection axis, scenarios,
 //! metrics, Monte Carlo sweeps, MCAP logs, and a dynamic-size Riccati solver (faer) that serves
 //! any state dimension and cross-checks the fixed-size core solver.
+pub mod closed_loop;
+pub mod log;
+pub mod metadata;
+pub mod metrics;
+pub mod plot;
+pub mod record;
 pub mod riccati_dyn;
+pub mod run;
+pub mod scenario;
+pub mod shipped;
+pub mod sweep;
+
+pub use closed_loop::{
+    ClosedLoop, LoadStep, Noise, SimConfig, SimError, SimResult, Timing, simulate,
+    simulate_recorded,
+};
+pub use metrics::Metrics;
+pub use record::TickRecord;
+pub use scenario::{Scenario, ScenarioError};

@@ -1,1 +1,279 @@
-//! The fixed-size Hamiltonian-eigenvector Riccati solver (being written).
+//! The fixed-size Hamiltonian-eigenvector solver of the continuous algebraic Riccati equation
+//!
+//! ```text
+//! A^T X + X A - X S X + Q = 0,      Q = Q^T >= 0,   S = S^T (possibly indefinite),
+//! ```
+//!
+//! for the stabilising solution `X` (`A - S X` Hurwitz), as needed by eq. (25) of the paper
+//! (`S = (2/r) B B^T - rho^-2 N N^T`, see [`hinf_quadratic`]) and by LQR (`S = B R^-1 B^T`, see
+//! [`lqr_quadratic`]). `N = 1..=`[`MAX_N`], `f32` or `f64`, no allocation, no panic.
+//!
+//! # Algorithm ([`solve_care`], cold start)
+//! 1. Validate: finite data, `Q` and `S` symmetric within `symmetry_tol` (then symmetrised).
+//! 2. Symplectic power-of-two diagonal balancing of `H = [[A, -S], [-Q, -A^T]]`.
+//! 3. Real Schur form `H = Z T Z^T`: Householder Hessenberg reduction and implicit Francis
+//!    double-shift QR with deflation, on fixed 16 x 16 arrays with active size `2N`.
+//! 4. Exactly `N` eigenvalues must have `Re < -imag_axis_tol ||H||_1` (and none may lie within
+//!    that distance of the axis).
+//! 5. Eigenvectors of the stable eigenvalues by back-substitution on `T`, mapped by `Z`; a
+//!    complex pair contributes its real and imaginary parts. This basis `[X1; X2]` spans the
+//!    stable invariant subspace.
+//! 6. `X = X2 X1^-1` by LU with partial pivoting (rcond of `X1` reported), symmetrised.
+//! 7. Up to `max_refinement_steps` guarded Newton-Kleinman steps (kept only if the residual falls).
+//! 8. Acceptance: relative residual `<= residual_tol`, `max Re eig(A - S X) < 0` (eigenvalues by
+//!    the same QR code, eigenvalues-only mode on `N x N`), optionally `X > 0`. Anything else is a
+//!    named [`RiccatiError`]. `min_eig_x` comes from a symmetric tridiagonal QL iteration
+//!    (accurate to about `10 N eps ||X||_2`, see `symeig`).
+//!
+//! [`refine_care`] (warm start) replaces steps 2-6 by a given `X0` (for instance the previous
+//! control tick's solution): it checks that `A - S X0` is Hurwitz, runs Newton-Kleinman, applies
+//! the same acceptance checks, and falls back to [`solve_care`] if any of this fails. The
+//! Hurwitz check of `A - S X0` is a Lyapunov certificate rather than an eigenvalue computation:
+//! the first Newton step's Lyapunov operator (`Ac = A - S X0`) is factorised once and also
+//! solves `Ac^T P + P Ac = -I`; `Ac` is accepted as Hurwitz only if the computed `P` is
+//! positive definite (Cholesky, with a margin covering its rounding) and the computed
+//! Lyapunov residual is below 1/2 including its rounding bound, which proves `Re l < 0` for
+//! every eigenvalue `l` of `Ac` (Lyapunov's theorem; details at `newton::hurwitz_certificate`).
+//! A Hurwitz `Ac` too ill-conditioned to certify only costs a fallback to the cold solve. The
+//! returned `X` still passes the full step-8 acceptance (residual and eigenvalue Hurwitz test of
+//! `A - S X`) either way.
+//!
+//! # Accuracy
+//! The Schur form is backward stable; the eigenvector basis loses accuracy in proportion to the
+//! conditioning of the stable eigenvalues (close or defective ones), which the Newton steps then
+//! recover as far as the Riccati equation's own condition number allows. Measured forward
+//! relative errors `||X - X_ref||_F / ||X_ref||_F` against 60-digit mpmath references
+//! (`tests/riccati_fixtures.rs`):
+//! - `f64`: <= 1e-14 on random problems N = 1..8 with condition <= 1e4, 7e-11 at condition 6e9;
+//!   <= 4e-16 on the scaled IMM design at four operating points and rho = 12..100; <= 2e-16 on the
+//!   same design in SI units (condition 2e25, handled by the symplectic balancing); 3e-16 and
+//!   2e-16 on CAREX 1.3 and 1.4.
+//! - `f32`: <= 2e-7 on the scaled IMM design, 2e-8 / 3e-7 on CAREX 1.3 / 1.4, ~1e-7..5e-6 on
+//!   random problems with condition <= 1e4, but only ~1e-3..1e-1 at condition 1e8..1e10: in `f32`
+//!   expect about `1e-7 * cond` and design in scaled states (model.md section 6).
+//!
+//! # Workspace
+//! Everything lives on the stack: two 16 x 16 arrays for the Schur form, `N x N` matrices, and a
+//! `N(N+1)/2`-square Lyapunov system (10 x 10 at `N = 4`, 36 x 36 at `N = 8`).
+
+mod eigvec;
+mod error;
+mod hamiltonian;
+mod newton;
+mod options;
+mod rho;
+mod schur;
+mod symeig;
+pub use error::RiccatiError;
+pub use options::{Diagnostics, Options, RhoBracket, Solution};
+pub use rho::{hinf_quadratic, lqr_quadratic, min_rho};
+
+use crate::scalar::{Real, all_finite};
+use hamiltonian::Balanced;
+use nalgebra::{Complex, SMatrix};
+use newton::{refine, residual, sym};
+use schur::Sq;
+
+/// The largest supported state dimension (the Hamiltonian is at most 16 x 16).
+pub const MAX_N: usize = 8;
+const K2: usize = 2 * MAX_N;
+
+fn check_dim<const N: usize>() -> Result<(), RiccatiError> {
+    if N == 0 || N > MAX_N { Err(RiccatiError::UnsupportedDimension) } else { Ok(()) }
+}
+
+fn max_abs<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> T {
+    m.iter().fold(T::zero(), |acc, v| if v.abs() > acc { v.abs() } else { acc })
+}
+
+fn is_sym<T: Real, const N: usize>(m: &SMatrix<T, N, N>, tol: T) -> bool {
+    let scale = max_abs(m);
+    for i in 0..N {
+        for j in i + 1..N {
+            if !((m[(i, j)] - m[(j, i)]).abs() <= tol * scale) {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// Validated and symmetrised `(S, Q)`.
+fn validate<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    opts: &Options<T>,
+) -> Result<(SMatrix<T, N, N>, SMatrix<T, N, N>), RiccatiError> {
+    check_dim::<N>()?;
+    if !opts.valid() {
+        return Err(RiccatiError::InvalidOptions);
+    }
+    if !(all_finite(a) && all_finite(s) && all_finite(q)) {
+        return Err(RiccatiError::NonFinite);
+    }
+    if !is_sym(q, opts.symmetry_tol) {
+        return Err(RiccatiError::QNotSymmetric);
+    }
+    if !is_sym(s, opts.symmetry_tol) {
+        return Err(RiccatiError::SNotSymmetric);
+    }
+    Ok((sym(s), sym(q)))
+}
+
+/// Solves `A^T X + X A - X S X + Q = 0` for the stabilising `X` (cold start).
+///
+/// See the [module documentation](self) for the algorithm, the checks and the accuracy.
+///
+/// # Errors
+/// A [`RiccatiError`] naming the first failed check; no `X` is returned unless its residual is
+/// at most `opts.residual_tol` and `A - S X` is Hurwitz.
+pub fn solve_care<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    opts: &Options<T>,
+) -> Result<Solution<T, N>, RiccatiError> {
+    let (s, q) = validate(a, s, q, opts)?;
+    let bal = hamiltonian::balance(a, &s, &q);
+    let zero = T::zero();
+    let mut h: Sq<T, K2> = [[zero; K2]; K2];
+    let mut z: Sq<T, K2> = [[zero; K2]; K2];
+    for (i, row) in z.iter_mut().enumerate().take(2 * N) {
+        row[i] = T::one();
+    }
+    let hnorm = hamiltonian::build(&bal, &mut h);
+    if !hnorm.finite() {
+        return Err(RiccatiError::NonFinite);
+    }
+    schur::hessenberg(&mut h, &mut z, 2 * N, true);
+    let eig = schur::hqr(&mut h, &mut z, 2 * N, true, opts.max_schur_iterations)
+        .map_err(|_| RiccatiError::SchurNotConverged)?;
+    let basis = eigvec::stable_basis::<T, N, K2>(&h, &z, &eig, hnorm, opts.imag_axis_tol)?;
+    // X X1 = X2  <=>  X1^T X^T = X2^T.
+    let inv_t = newton::inverse(&basis.x1.transpose()).ok_or(RiccatiError::SingularX1)?;
+    let n1 = basis.x1.column_iter().fold(zero, |m, c| {
+        let v = c.lp_norm(1);
+        if v > m { v } else { m }
+    });
+    // ||X1^-1||_1 = ||X1^-T||_inf.
+    let ninv = inv_t.row_iter().fold(zero, |m, r| {
+        let v = r.lp_norm(1);
+        if v > m { v } else { m }
+    });
+    let rcond = T::one() / (n1 * ninv);
+    if !(rcond.finite() && rcond > T::EPSILON) {
+        return Err(RiccatiError::SingularX1);
+    }
+    let xt = inv_t * basis.x2.transpose();
+    let xb = sym(&xt.transpose());
+    if !all_finite(&xb) {
+        return Err(RiccatiError::NonFinite);
+    }
+    finish(a, &s, &q, &bal, xb, opts.max_refinement_steps, rcond, Some(basis.eig), false, opts)
+}
+
+/// Refines a warm-start `x0` (e.g. the previous control tick's solution) by Newton-Kleinman.
+///
+/// Checks that `A - S X0` is Hurwitz, takes up to `max(1, opts.max_refinement_steps)` guarded
+/// Newton steps and applies the acceptance checks of [`solve_care`]. If `A - S X0` is not
+/// Hurwitz, a Newton step fails, or the result fails a check, it falls back to
+/// [`solve_care`] (whose diagnostics are then returned).
+///
+/// # Errors
+/// Validation errors of the inputs (including [`RiccatiError::XNotSymmetric`] and
+/// [`RiccatiError::NonFinite`] for `x0`), else those of the fallback [`solve_care`].
+pub fn refine_care<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    x0: &SMatrix<T, N, N>,
+    opts: &Options<T>,
+) -> Result<Solution<T, N>, RiccatiError> {
+    let (s_sym, q_sym) = validate(a, s, q, opts)?;
+    if !all_finite(x0) {
+        return Err(RiccatiError::NonFinite);
+    }
+    if !is_sym(x0, opts.symmetry_tol) {
+        return Err(RiccatiError::XNotSymmetric);
+    }
+    let bal = hamiltonian::balance(a, &s_sym, &q_sym);
+    let xb = SMatrix::<T, N, N>::from_fn(|i, j| x0[(i, j)] * bal.d[i] * bal.d[j]);
+    let xb = sym(&xb);
+    // `finish` with `certify` first proves `A - S X0` Hurwitz by a Lyapunov certificate (see
+    // `newton::hurwitz_certificate`), sharing the factorisation of the first Newton step, and
+    // fails if it cannot.
+    let steps = if opts.max_refinement_steps == 0 { 1 } else { opts.max_refinement_steps };
+    if let Ok(sol) = finish(a, &s_sym, &q_sym, &bal, xb, steps, T::one(), None, true, opts) {
+        return Ok(sol);
+    }
+    solve_care(a, &s_sym, &q_sym, opts)
+}
+
+/// Newton refinement in balanced coordinates, unbalancing, and the acceptance checks.
+#[allow(clippy::too_many_arguments)]
+fn finish<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    bal: &Balanced<T, N>,
+    mut xb: SMatrix<T, N, N>,
+    steps: u8,
+    rcond: T,
+    hamiltonian_eig: Option<[Complex<T>; N]>,
+    certify: bool,
+    opts: &Options<T>,
+) -> Result<Solution<T, N>, RiccatiError> {
+    let mut res_b = residual(&bal.a, &bal.s, &bal.q, &xb);
+    let kept = refine(&bal.a, &bal.s, &bal.q, &mut xb, &mut res_b, steps, opts.refine_tol, certify)
+        .map_err(|_| RiccatiError::NotStabilizing)?;
+    let x = SMatrix::<T, N, N>::from_fn(|i, j| xb[(i, j)] / (bal.d[i] * bal.d[j]));
+    let x = sym(&x);
+    if !all_finite(&x) {
+        return Err(RiccatiError::NonFinite);
+    }
+    let res = residual(a, s, q, &x).rel;
+    if !(res <= opts.residual_tol) {
+        return Err(RiccatiError::ResidualTooLarge);
+    }
+    let ac = bal.a - bal.s * xb;
+    let cl = schur::eigenvalues(&ac, opts.max_schur_iterations)
+        .map_err(|_| RiccatiError::SchurNotConverged)?;
+    let mut max_re = -T::MAX;
+    for &v in cl.re.iter() {
+        if !v.finite() {
+            return Err(RiccatiError::NonFinite);
+        }
+        if v > max_re {
+            max_re = v;
+        }
+    }
+    if !(max_re < T::zero()) {
+        return Err(RiccatiError::NotStabilizing);
+    }
+    let min_eig_x = symeig::min_eigenvalue(&x).map_err(|_| RiccatiError::SchurNotConverged)?;
+    if opts.require_positive_definite && !(min_eig_x > T::zero()) {
+        return Err(RiccatiError::NotPositiveDefinite);
+    }
+    let stable_eigenvalues = match hamiltonian_eig {
+        Some(e) => e,
+        None => {
+            let mut e = [Complex::new(T::zero(), T::zero()); N];
+            for (k, v) in e.iter_mut().enumerate() {
+                *v = Complex::new(cl.re[k], cl.im[k]);
+            }
+            e
+        }
+    };
+    Ok(Solution {
+        x,
+        diagnostics: Diagnostics {
+            residual: res,
+            min_eig_x,
+            max_re_closed_loop: max_re,
+            rcond_x1: rcond,
+            refinement_steps: kept,
+            stable_eigenvalues,
+        },
+    })
+}

@@ -1,0 +1,59 @@
+//! Criterion benchmarks of the controller tick and a whole closed-loop run.
+//!
+//! - `tick/every_tick_f64`, `tick/every_tick_f32`: Jacobian + cold Riccati solve (25) + gain +
+//!   law, at a representative state of vd1 (100 mm/s, mid-stroke), perturbed per iteration so
+//!   that no solve is a repeat of the previous one;
+//! - `tick/warm_f64`: the same with Newton-Kleinman refinement from the previous tick's H;
+//! - `tick/frozen_f64`: the law with the design-point gain (no solve);
+//! - `closed_loop/vd1_every_tick`: the whole vd1 run (1.82 s of machine time, 3641 ticks,
+//!   18,205 RK4 steps) with the every-tick policy; real time / median = speed-up over real time.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use imm_control::core::control::{Design, GainPolicy, RobustTracker};
+use imm_control::core::plant::{ImmParams, ImmServo};
+use imm_control::core::reference::{FlatSample, vd1};
+use imm_control::core::scalar::Real;
+use imm_control::sim::{SimConfig, simulate};
+use nalgebra::SVector;
+use std::hint::black_box;
+
+fn tracker<T: Real>(policy: GainPolicy) -> RobustTracker<T> {
+    let design = Design { policy, ..Design::<T>::paper_default() };
+    RobustTracker::new(ImmServo::new(ImmParams::<T>::default()).unwrap(), design).unwrap()
+}
+
+fn bench_tick<T: Real>(c: &mut Criterion, id: &str, policy: GainPolicy) {
+    let mut t = tracker::<T>(policy);
+    let z = T::zero();
+    let r = t.reference(&FlatSample { y: [T::of_f64(0.05), T::of_f64(0.1), z, z, z] });
+    let mut k = 0u32;
+    c.bench_function(id, |b| {
+        b.iter(|| {
+            // a measured state near the reference, different every tick
+            k = k.wrapping_add(1);
+            let d = T::of_f64(f64::from(k % 64) * 1e-4);
+            let x: SVector<T, 4> = r.x
+                + SVector::from([d, d * T::of_f64(1e4), d * T::of_f64(1e-3), d * T::of_f64(1e-2)]);
+            black_box(t.update(black_box(&x), black_box(&r)))
+        })
+    });
+}
+
+fn ticks(c: &mut Criterion) {
+    bench_tick::<f64>(c, "tick/every_tick_f64", GainPolicy::EveryTick);
+    bench_tick::<f32>(c, "tick/every_tick_f32", GainPolicy::EveryTick);
+    bench_tick::<f64>(c, "tick/warm_f64", GainPolicy::Warm);
+    bench_tick::<f64>(c, "tick/frozen_f64", GainPolicy::Frozen);
+}
+
+fn closed_loop(c: &mut Criterion) {
+    let mut g = c.benchmark_group("closed_loop");
+    g.sample_size(10);
+    g.bench_function("vd1_every_tick", |b| {
+        b.iter(|| black_box(simulate(SimConfig::nominal("vd1", vd1())).unwrap().metrics))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, ticks, closed_loop);
+criterion_main!(benches);

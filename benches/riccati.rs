@@ -1,0 +1,66 @@
+//! Criterion benchmarks of the fixed-size Riccati solver.
+//!
+//! `riccati/n4_f64` (cold, default options: up to 2 guarded Newton steps), `riccati/n4_f32`,
+//! `riccati/n8_f64`, `riccati/n4_f64_warm` (refinement from the solution at a neighbouring
+//! operating point), `riccati/min_rho_n4` (bisection to rtol 1e-3) — all on the scaled IMM design
+//! of model.md section 6 except n8 (a random stabilisable LQR problem).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use imm_control::core::riccati::{
+    Options, hinf_quadratic, lqr_quadratic, min_rho, refine_care, solve_care,
+};
+use imm_control::core::{ImmParams, ImmServo, StateScaling};
+use nalgebra::{SMatrix, SVector};
+use std::hint::black_box;
+
+fn imm(x: SVector<f64, 4>) -> (SMatrix<f64, 4, 4>, SMatrix<f64, 4, 1>) {
+    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+    let lin = StateScaling::<f64, 4>::imm_default().scale_linearization(&plant.jacobian(&x));
+    (lin.a, lin.b)
+}
+
+fn bench(c: &mut Criterion) {
+    let (a, b) = imm(SVector::from([51.87, 3.097e6, 0.05, 0.1]));
+    let (a2, _) = imm(SVector::from([51.9, 3.098e6, 0.05005, 0.1001]));
+    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let n = SMatrix::<f64, 4, 4>::identity();
+    let s = hinf_quadratic(&b, 0.1, 15.0, &n).unwrap();
+    let o = Options::default();
+    let mut g = c.benchmark_group("riccati");
+    g.bench_function("n4_f64", |bch| {
+        bch.iter(|| solve_care(black_box(&a), black_box(&s), black_box(&q), &o))
+    });
+    let (a32, s32, q32) = (a.cast::<f32>(), s.cast::<f32>(), q.cast::<f32>());
+    let o32 = Options::<f32>::default();
+    g.bench_function("n4_f32", |bch| {
+        bch.iter(|| solve_care(black_box(&a32), black_box(&s32), black_box(&q32), &o32))
+    });
+    // n = 8: deterministic pseudo-random stabilisable LQR problem.
+    let mut seed = 12345u64;
+    let mut rnd = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    };
+    let a8 = SMatrix::<f64, 8, 8>::from_fn(|_, _| rnd());
+    let b8 = SMatrix::<f64, 8, 2>::from_fn(|_, _| rnd());
+    let s8 = lqr_quadratic(&b8, &SMatrix::<f64, 2, 2>::identity()).unwrap();
+    let q8 = SMatrix::<f64, 8, 8>::identity();
+    assert!(solve_care(&a8, &s8, &q8, &o).is_ok());
+    g.bench_function("n8_f64", |bch| {
+        bch.iter(|| solve_care(black_box(&a8), black_box(&s8), black_box(&q8), &o))
+    });
+    let x_prev = solve_care(&a, &s, &q, &o).unwrap().x;
+    assert!(refine_care(&a2, &s, &q, &x_prev, &o).is_ok());
+    g.bench_function("n4_f64_warm", |bch| {
+        bch.iter(|| {
+            refine_care(black_box(&a2), black_box(&s), black_box(&q), black_box(&x_prev), &o)
+        })
+    });
+    g.bench_function("min_rho_n4", |bch| {
+        bch.iter(|| min_rho(black_box(&a), black_box(&b), black_box(&q), 0.1, &n, 1e-3, &o))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

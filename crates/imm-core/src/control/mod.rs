@@ -1,0 +1,28 @@
+//! The optimal robust tracking controller of the paper (eqs. 15-25), as a drive can run it.
+//!
+//! At every control tick the controller linearises the model at the current operating point
+//! (first-order Taylor, eq. 15-16), transforms it to scaled states `x = T xs` (model.md
+//! section 6), solves the H-infinity-type Riccati equation (25)
+//!
+//! ```text
+//! As^T H + H As + Qs - H ( (2/r) Bs Bs^T - rho^-2 N N^T ) H = 0,     Ks = (1/r) Bs^T H
+//! ```
+//!
+//! and applies `u = sat(u_d - K (x - x_d))` with `K = Ks T^-1` (physical units) and the
+//! flatness feedforward `u_d` (eqs. 11-14); the paper's pure law `u = sat(-K (x - x_d))` is an
+//! option. The saturation is the drive limit of eq. (3).
+//!
+//! Setup is fallible ([`RobustTracker::new`] validates the [`Design`] once and solves (25) at
+//! the design point); the tick ([`RobustTracker::update`]) is infallible: it never panics,
+//! never allocates, and reports in a [`TickStatus`] what happened (a solve that failed this
+//! tick keeps the last good gain; a non-finite measurement holds the last safe command).
+
+mod design;
+mod schedule;
+mod status;
+mod tracker;
+
+pub use design::{Design, DesignError, GainPolicy};
+pub use schedule::{GainSchedule, MAX_SCHEDULE_POINTS};
+pub use status::{GainSource, Saturation, TickOutput, TickStatus};
+pub use tracker::RobustTracker;

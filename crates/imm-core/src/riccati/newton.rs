@@ -1,0 +1,473 @@
+//! Residual, symmetric Lyapunov solver and guarded Newton-Kleinman refinement.
+//!
+//! The Newton step is taken in correction form: with `Ac = A - S X` and the residual
+//! `R(X) = A^T X + X A - X S X + Q`, solve `Ac^T D + D Ac = -R(X)` and set `X+ = X + D`
+//! (then `R(X+) = -D S D`: quadratic convergence). The Lyapunov equation is solved as the
+//! symmetric-vectorised `N(N+1)/2` linear system (LU with partial pivoting on a fixed buffer
+//! of exactly that size, a compile-time constant per `N`).
+
+use crate::scalar::Real;
+use nalgebra::SMatrix;
+
+/// A residual matrix and its relative size.
+pub(crate) struct Residual<T, const N: usize> {
+    pub r: SMatrix<T, N, N>,
+    pub rel: T,
+}
+
+/// `(M + M^T)/2`.
+#[inline]
+pub(crate) fn sym<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> SMatrix<T, N, N> {
+    let half = T::one() / (T::one() + T::one());
+    (m + m.transpose()) * half
+}
+
+/// `R = A^T X + X A - X S X + Q` and `||R||_F / (||Q||_F + 2||A^T X||_F + ||X S X||_F)`.
+pub(crate) fn residual<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    x: &SMatrix<T, N, N>,
+) -> Residual<T, N> {
+    let p = a.tr_mul(x);
+    let xsx = x * (s * x);
+    let r = sym(&(p + p.transpose() - xsx + q));
+    let two = T::one() + T::one();
+    let den = q.norm() + two * p.norm() + xsx.norm();
+    let num = r.norm();
+    let rel = if den > T::zero() {
+        num / den
+    } else if num == T::zero() {
+        T::zero()
+    } else {
+        T::MAX
+    };
+    Residual { r, rel }
+}
+
+#[inline(always)]
+fn packed(i: usize, j: usize, n: usize) -> usize {
+    // Upper triangle, row by row: row i starts at i*n - i*(i-1)/2.
+    let (i, j) = if i <= j { (i, j) } else { (j, i) };
+    i * n - (i * i.saturating_sub(1)) / 2 + (j - i)
+}
+
+/// Solves `Ac^T Y + Y Ac = C` for symmetric `Y` (`C` symmetric). `None` if singular.
+pub(crate) fn lyapunov<T: Real, const N: usize>(
+    ac: &SMatrix<T, N, N>,
+    c: &SMatrix<T, N, N>,
+) -> Option<SMatrix<T, N, N>> {
+    lyapunov_multi::<T, N, 1>(ac, [c]).map(|[y]| y)
+}
+
+/// Solves `Ac^T Y_r + Y_r Ac = C_r` for `R` symmetric right-hand sides with one factorisation.
+/// `None` if the operator is singular or a solution is not finite.
+pub(crate) fn lyapunov_multi<T: Real, const N: usize, const R: usize>(
+    ac: &SMatrix<T, N, N>,
+    c: [&SMatrix<T, N, N>; R],
+) -> Option<[SMatrix<T, N, N>; R]> {
+    // The packed system has exactly `N(N+1)/2` unknowns: one monomorphised size per `N`, so
+    // that every loop bound below is a compile-time constant.
+    match N {
+        1 => lyap_m::<T, N, 1, R>(ac, c),
+        2 => lyap_m::<T, N, 3, R>(ac, c),
+        3 => lyap_m::<T, N, 6, R>(ac, c),
+        4 => lyap_m::<T, N, 10, R>(ac, c),
+        5 => lyap_m::<T, N, 15, R>(ac, c),
+        6 => lyap_m::<T, N, 21, R>(ac, c),
+        7 => lyap_m::<T, N, 28, R>(ac, c),
+        _ => lyap_m::<T, N, 36, R>(ac, c),
+    }
+}
+
+#[inline]
+fn lyap_m<T: Real, const N: usize, const MM: usize, const R: usize>(
+    ac: &SMatrix<T, N, N>,
+    c: [&SMatrix<T, N, N>; R],
+) -> Option<[SMatrix<T, N, N>; R]> {
+    if N * (N + 1) / 2 != MM {
+        return None;
+    }
+    let zero = T::zero();
+    let mut idx = [[0usize; N]; N];
+    for (i, r) in idx.iter_mut().enumerate() {
+        for (j, v) in r.iter_mut().enumerate() {
+            *v = packed(i, j, N).min(MM - 1);
+        }
+    }
+    let mut a = [[zero; MM]; MM];
+    let mut b = [[zero; R]; MM];
+    let mut row = 0usize;
+    for i in 0..N {
+        for j in i..N {
+            // Row `packed(i, j)`: the (i, j) entry of `Ac^T Y + Y Ac`.
+            for (br, cr) in b[row].iter_mut().zip(c.iter()) {
+                *br = cr[(i, j)];
+            }
+            let ar = &mut a[row];
+            for k in 0..N {
+                ar[idx[k][j]] += ac[(k, i)];
+                ar[idx[i][k]] += ac[(k, j)];
+            }
+            row += 1;
+        }
+    }
+    let mut amax = zero;
+    for row in a.iter() {
+        for v in row.iter() {
+            let v = v.abs();
+            amax = if v > amax { v } else { amax };
+        }
+    }
+    if !(amax.finite() && amax > zero) {
+        return None;
+    }
+    let tiny = amax * T::EPSILON;
+    for col in 0..MM {
+        let mut p = col;
+        let mut pv = a[col][col].abs();
+        for (r, row) in a.iter().enumerate().skip(col + 1) {
+            let v = row[col].abs();
+            if v > pv {
+                pv = v;
+                p = r;
+            }
+        }
+        if !(pv > tiny) {
+            return None;
+        }
+        if p != col {
+            a.swap(p, col);
+            b.swap(p, col);
+        }
+        let (top, rest) = a.split_at_mut(col + 1);
+        let prow = &top[col];
+        let inv = T::one() / prow[col];
+        let (btop, brest) = b.split_at_mut(col + 1);
+        let bc = btop[col];
+        for (row, bv) in rest.iter_mut().zip(brest.iter_mut()) {
+            let f = row[col] * inv;
+            if f != zero {
+                // Whole-row update (constant length, vectorised): the entries left of `col`
+                // are never read again, so updating them too changes nothing that matters.
+                for (x, &pvv) in row.iter_mut().zip(prow.iter()) {
+                    *x -= f * pvv;
+                }
+                for (x, &bcv) in bv.iter_mut().zip(bc.iter()) {
+                    *x -= f * bcv;
+                }
+            }
+        }
+    }
+    for col in (0..MM).rev() {
+        let mut v = b[col];
+        for cc in col + 1..MM {
+            let f = a[col][cc];
+            for (x, &bv) in v.iter_mut().zip(b[cc].iter()) {
+                *x -= f * bv;
+            }
+        }
+        let inv = T::one() / a[col][col];
+        for x in v.iter_mut() {
+            *x *= inv;
+        }
+        b[col] = v;
+    }
+    let mut out = [SMatrix::<T, N, N>::zeros(); R];
+    for (r, y) in out.iter_mut().enumerate() {
+        for i in 0..N {
+            for j in i..N {
+                let v = b[packed(i, j, N)][r];
+                y[(i, j)] = v;
+                y[(j, i)] = v;
+            }
+        }
+        if !y.iter().all(|v| v.finite()) {
+            return None;
+        }
+    }
+    Some(out)
+}
+
+/// The Hurwitz certificate of `Ac` failed (the warm start is not known to be stabilising).
+pub(crate) struct NotCertified;
+
+/// `true` if `p`, a computed solution of `Ac^T P + P Ac = -I`, proves that `Ac` is Hurwitz.
+///
+/// Lyapunov's theorem: if `P > 0` and `Ac^T P + P Ac = -C` with `C > 0`, then for every
+/// eigenpair `Ac v = l v`, `2 Re(l) v* P v = -v* C v < 0`, so `Re l < 0`. With the computed
+/// `P` (exact as a floating-point matrix), `C = I - E` for `E = Ac^T P + P Ac + I`, and `C > 0`
+/// whenever `||E||_2 <= ||E||_F < 1`. The test asks for `||E||_F` plus a bound on its rounding
+/// error, `2(N+2) eps ||Ac||_F ||P||_F`, to be at most `1/2`, and for `P - delta I` to have a
+/// Cholesky factorisation, with `delta = 2 N (N+1) eps max_i P_ii` at least Demmel's bound on
+/// the backward error of floating-point Cholesky (so `P > 0` itself is proven, not just a
+/// perturbation of it). The converse direction only matters for efficiency: a Hurwitz `Ac`
+/// whose `P` is too ill-conditioned to certify is simply reported as not certified.
+pub(crate) fn hurwitz_certificate<T: Real, const N: usize>(
+    ac: &SMatrix<T, N, N>,
+    p: &SMatrix<T, N, N>,
+) -> bool {
+    let m = ac.tr_mul(p);
+    let e = m + m.transpose() + SMatrix::<T, N, N>::identity();
+    let nf = T::of_f64(N as f64);
+    let two = T::one() + T::one();
+    let half = T::one() / two;
+    let round = two * (nf + two) * T::EPSILON * ac.norm() * p.norm();
+    if !(e.norm() + round <= half) {
+        return false;
+    }
+    let mut dmax = T::zero();
+    for i in 0..N {
+        if p[(i, i)] > dmax {
+            dmax = p[(i, i)];
+        }
+    }
+    let delta = two * nf * (nf + T::one()) * T::EPSILON * dmax;
+    cholesky_pd(p, delta)
+}
+
+/// `true` if the Cholesky factorisation of `P - delta I` (symmetric `P`) runs with positive
+/// pivots.
+pub(crate) fn cholesky_pd<T: Real, const N: usize>(p: &SMatrix<T, N, N>, delta: T) -> bool {
+    let mut l = [[T::zero(); N]; N];
+    for j in 0..N {
+        let mut d = p[(j, j)] - delta;
+        for v in l[j].iter().take(j) {
+            d -= *v * *v;
+        }
+        if !(d > T::zero() && d.finite()) {
+            return false;
+        }
+        let dj = d.sqrt();
+        let inv = T::one() / dj;
+        l[j][j] = dj;
+        for i in j + 1..N {
+            let mut v = p[(i, j)];
+            for k in 0..j {
+                v -= l[i][k] * l[j][k];
+            }
+            l[i][j] = v * inv;
+        }
+    }
+    true
+}
+
+/// Up to `steps` guarded Newton-Kleinman steps on `x` (whose residual is `res`): a step is kept
+/// only if it lowers the relative residual; refinement stops at the first rejected step, a
+/// singular Lyapunov equation, or a correction `||D||_F <= tol ||X||_F`. Returns the number of
+/// kept steps.
+///
+/// With `certify`, `A - S X` (the initial `x`) must first pass [`hurwitz_certificate`]: its
+/// Lyapunov equation with right-hand side `-I` is solved together with the first Newton
+/// correction (same operator, one factorisation), and [`NotCertified`] is returned if the
+/// certificate fails.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn refine<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    x: &mut SMatrix<T, N, N>,
+    res: &mut Residual<T, N>,
+    steps: u8,
+    tol: T,
+    certify: bool,
+) -> Result<u8, NotCertified> {
+    let mut kept = 0u8;
+    let mut pending = certify;
+    for _ in 0..steps {
+        if res.rel == T::zero() && !pending {
+            break;
+        }
+        let ac = a - s * *x;
+        let d = if pending {
+            let neg_eye = -SMatrix::<T, N, N>::identity();
+            let Some([d, p]) = lyapunov_multi::<T, N, 2>(&ac, [&(-res.r), &neg_eye]) else {
+                return Err(NotCertified);
+            };
+            if !hurwitz_certificate(&ac, &p) {
+                return Err(NotCertified);
+            }
+            pending = false;
+            if res.rel == T::zero() {
+                break;
+            }
+            d
+        } else {
+            let Some(d) = lyapunov(&ac, &(-res.r)) else {
+                break;
+            };
+            d
+        };
+        let xn = sym(&(*x + d));
+        if !xn.iter().all(|v| v.finite()) {
+            break;
+        }
+        let rn = residual(a, s, q, &xn);
+        if !(rn.rel < res.rel) {
+            break;
+        }
+        *x = xn;
+        *res = rn;
+        kept += 1;
+        if d.norm() <= tol * x.norm() {
+            break;
+        }
+    }
+    if pending {
+        // `steps == 0`: certify on its own.
+        let ac = a - s * *x;
+        let neg_eye = -SMatrix::<T, N, N>::identity();
+        match lyapunov(&ac, &neg_eye) {
+            Some(p) if hurwitz_certificate(&ac, &p) => {}
+            _ => return Err(NotCertified),
+        }
+    }
+    Ok(kept)
+}
+
+/// Inverse by LU with partial pivoting. `None` if a pivot is zero or the result not finite.
+pub(crate) fn inverse<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> Option<SMatrix<T, N, N>> {
+    let mut a = *m;
+    let mut perm = [0usize; N];
+    for (i, p) in perm.iter_mut().enumerate() {
+        *p = i;
+    }
+    for col in 0..N {
+        let mut p = col;
+        let mut pv = a[(col, col)].abs();
+        for r in col + 1..N {
+            if a[(r, col)].abs() > pv {
+                pv = a[(r, col)].abs();
+                p = r;
+            }
+        }
+        if !(pv > T::zero()) {
+            return None;
+        }
+        if p != col {
+            a.swap_rows(p, col);
+            perm.swap(p, col);
+        }
+        let inv = T::one() / a[(col, col)];
+        for r in col + 1..N {
+            let f = a[(r, col)] * inv;
+            a[(r, col)] = f;
+            for cc in col + 1..N {
+                let v = a[(col, cc)];
+                a[(r, cc)] -= f * v;
+            }
+        }
+    }
+    let mut out = SMatrix::<T, N, N>::zeros();
+    for k in 0..N {
+        // Solve L U x = P e_k.
+        let mut x = [T::zero(); N];
+        for i in 0..N {
+            let mut v = if perm[i] == k { T::one() } else { T::zero() };
+            for j in 0..i {
+                v -= a[(i, j)] * x[j];
+            }
+            x[i] = v;
+        }
+        for i in (0..N).rev() {
+            let mut v = x[i];
+            for j in i + 1..N {
+                v -= a[(i, j)] * x[j];
+            }
+            x[i] = v / a[(i, i)];
+        }
+        for i in 0..N {
+            out[(i, k)] = x[i];
+        }
+    }
+    if out.iter().all(|v| v.finite()) { Some(out) } else { None }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::riccati::schur::eigenvalues;
+
+    fn certified<const N: usize>(ac: &SMatrix<f64, N, N>) -> bool {
+        let neg_eye = -SMatrix::<f64, N, N>::identity();
+        match lyapunov(ac, &neg_eye) {
+            Some(p) => hurwitz_certificate(ac, &p),
+            None => false,
+        }
+    }
+
+    fn max_re<const N: usize>(ac: &SMatrix<f64, N, N>) -> f64 {
+        let e = eigenvalues(ac, 480).ok().unwrap();
+        e.re.iter().fold(f64::MIN, |a, &v| a.max(v))
+    }
+
+    fn rot4(d: SMatrix<f64, 4, 4>) -> SMatrix<f64, 4, 4> {
+        let v = nalgebra::SVector::<f64, 4>::from([1.0, -2.0, 0.5, 1.5]).normalize();
+        let h = SMatrix::<f64, 4, 4>::identity() - v * v.transpose() * 2.0;
+        h * d * h
+    }
+
+    fn pair(re: f64, im: f64) -> SMatrix<f64, 2, 2> {
+        SMatrix::<f64, 2, 2>::new(re, im, -im, re)
+    }
+
+    #[test]
+    fn certificate_accepts_hurwitz() {
+        assert!(certified(&SMatrix::<f64, 1, 1>::new(-1e-6)));
+        assert!(certified(&rot4(SMatrix::from_diagonal(&[-1.0, -2.0, -3.0, -4.0].into()))));
+        assert!(certified(&pair(-0.01, 1.0)));
+        assert!(certified(&pair(-1.0, 1e4)));
+        assert!(certified(&SMatrix::<f64, 2, 2>::new(-1.0, 1e3, 0.0, -1.0)));
+        let mut m = rot4(SMatrix::from_diagonal(&[-1.0, -2.0, -3.0, -4.0].into()));
+        m.fixed_view_mut::<2, 2>(0, 0).copy_from(&pair(-0.5, 3.0));
+        assert_eq!(certified(&m), max_re(&m) < 0.0);
+    }
+
+    #[test]
+    fn certificate_rejects_non_hurwitz() {
+        // A real eigenvalue in the right half plane, at the origin, just right of it.
+        for lam in [0.5, 0.0, 1e-12, -0.0] {
+            let d = SMatrix::from_diagonal(&[-1.0, -2.0, lam, -3.0].into());
+            assert!(!certified(&rot4(d)), "{lam}");
+        }
+        // Complex pairs on, just right of, and well right of the imaginary axis.
+        for (re, im) in [(0.0, 1.0), (1e-12, 1.0), (1e-9, 1e3), (0.01, 1.0), (2.0, 0.1)] {
+            assert!(!certified(&pair(re, im)), "{re} {im}");
+            let mut m = rot4(SMatrix::from_diagonal(&[-1.0, -2.0, -3.0, -4.0].into()));
+            m.fixed_view_mut::<2, 2>(1, 1).copy_from(&pair(re, im));
+            assert!(max_re(&m) >= -1e-15);
+            assert!(!certified(&m), "{re} {im}");
+        }
+        // Non-normal, unstable by a hair.
+        assert!(!certified(&SMatrix::<f64, 2, 2>::new(1e-10, 1e3, 0.0, -1.0)));
+        assert!(!certified(&SMatrix::<f64, 2, 2>::zeros()));
+    }
+
+    #[test]
+    fn certificate_implies_hurwitz_on_random_matrices() {
+        let mut seed = 3u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let (mut yes, mut stable_margin) = (0, 0);
+        for k in 0..3000 {
+            let shift = 3.0 * rnd();
+            let scale = 10f64.powi(k % 7 - 3);
+            let m = SMatrix::<f64, 4, 4>::from_fn(|i, j| {
+                scale * (rnd() + if i == j { shift } else { 0.0 })
+            });
+            let mr = max_re(&m);
+            let c = certified(&m);
+            assert!(!c || mr < 0.0, "certified a non-Hurwitz matrix: {m} {mr}");
+            if c {
+                yes += 1;
+            }
+            if mr < -1e-3 * m.norm() {
+                stable_margin += 1;
+                assert!(c, "missed a clearly Hurwitz matrix: {m} {mr}");
+            }
+        }
+        assert!(yes > 300 && stable_margin > 300, "{yes} {stable_margin}");
+    }
+}

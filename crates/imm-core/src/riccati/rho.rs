@@ -1,0 +1,145 @@
+//! The quadratic terms of the LQR and H-infinity forms, and the bisection for `rho*`.
+
+use super::{Options, RhoBracket, RiccatiError, solve_care};
+use crate::scalar::{Real, all_finite, c};
+use nalgebra::SMatrix;
+
+/// `S = B R^-1 B^T` of the LQR Riccati equation, via the Cholesky factor of `R`
+/// (`S = W^T W` with `W = L^-1 B^T`, so `S` is symmetric and `>= 0` by construction).
+///
+/// # Errors
+/// [`RiccatiError::NonFinite`] for non-finite input; [`RiccatiError::RNotPositiveDefinite`] if
+/// `R` is not symmetric (within `100 eps`) positive definite.
+pub fn lqr_quadratic<T: Real, const N: usize, const M: usize>(
+    b: &SMatrix<T, N, M>,
+    r: &SMatrix<T, M, M>,
+) -> Result<SMatrix<T, N, N>, RiccatiError> {
+    if !(all_finite(b) && all_finite(r)) {
+        return Err(RiccatiError::NonFinite);
+    }
+    let scale = r.iter().fold(T::zero(), |m, v| if v.abs() > m { v.abs() } else { m });
+    for i in 0..M {
+        for j in i + 1..M {
+            if !((r[(i, j)] - r[(j, i)]).abs() <= T::EPSILON * c(100.0) * scale) {
+                return Err(RiccatiError::RNotPositiveDefinite);
+            }
+        }
+    }
+    let chol = nalgebra::Cholesky::new(*r).ok_or(RiccatiError::RNotPositiveDefinite)?;
+    let l = chol.l();
+    let w = l.solve_lower_triangular(&b.transpose()).ok_or(RiccatiError::RNotPositiveDefinite)?;
+    let s = w.tr_mul(&w);
+    if all_finite(&s) { Ok(s) } else { Err(RiccatiError::NonFinite) }
+}
+
+/// `S = (2/r) B B^T - rho^-2 N N^T`, the quadratic term of the paper's eq. (25).
+///
+/// # Errors
+/// [`RiccatiError::NonFinite`] for non-finite matrices or overflow;
+/// [`RiccatiError::RNotPositiveDefinite`] unless `r` is finite and > 0;
+/// [`RiccatiError::InvalidRho`] unless `rho` is finite and > 0.
+pub fn hinf_quadratic<T: Real, const N: usize, const M: usize, const L: usize>(
+    b: &SMatrix<T, N, M>,
+    r: T,
+    rho: T,
+    n: &SMatrix<T, N, L>,
+) -> Result<SMatrix<T, N, N>, RiccatiError> {
+    if !(all_finite(b) && all_finite(n)) {
+        return Err(RiccatiError::NonFinite);
+    }
+    if !(r.finite() && r > T::zero()) {
+        return Err(RiccatiError::RNotPositiveDefinite);
+    }
+    if !(rho.finite() && rho > T::zero()) {
+        return Err(RiccatiError::InvalidRho);
+    }
+    let two: T = c(2.0);
+    let inv_rho = T::one() / rho;
+    let nr = n * inv_rho;
+    let s = b * b.transpose() * (two / r) - nr * nr.transpose();
+    if all_finite(&s) { Ok(s) } else { Err(RiccatiError::NonFinite) }
+}
+
+/// Bisection for the minimal attenuation level `rho*` of eq. (25): the smallest `rho` for which
+/// [`solve_care`] with `S = hinf_quadratic(b, r, rho, n)` returns a stabilising `X >= 0`
+/// (smallest eigenvalue `>= -1000 eps max|X|`).
+///
+/// Starting from `rho = 1`, the bracket is found by doubling or halving (at most 120 times),
+/// then bisected until `hi - lo <= rtol * hi`. `opts` is passed to every solve (with
+/// `require_positive_definite` it searches for `X > 0`).
+///
+/// # Errors
+/// Validation errors of the data (as [`solve_care`] and [`hinf_quadratic`]);
+/// [`RiccatiError::InvalidRho`] unless `0 < rtol < 1`; [`RiccatiError::RhoNotBracketed`] if no
+/// tried `rho` is feasible or every tried `rho` is.
+#[allow(clippy::too_many_arguments)]
+pub fn min_rho<T: Real, const N: usize, const M: usize, const L: usize>(
+    a: &SMatrix<T, N, N>,
+    b: &SMatrix<T, N, M>,
+    q: &SMatrix<T, N, N>,
+    r: T,
+    n: &SMatrix<T, N, L>,
+    rtol: T,
+    opts: &Options<T>,
+) -> Result<RhoBracket<T>, RiccatiError> {
+    if !(rtol.finite() && rtol > T::zero() && rtol < T::one()) {
+        return Err(RiccatiError::InvalidRho);
+    }
+    // Validate everything once, so that a data error is reported instead of "infeasible".
+    let s1 = hinf_quadratic(b, r, T::one(), n)?;
+    super::validate(a, &s1, q, opts)?;
+    let psd = T::EPSILON * c(1000.0);
+    let feasible = |rho: T| -> bool {
+        let Ok(s) = hinf_quadratic(b, r, rho, n) else {
+            return false;
+        };
+        match solve_care(a, &s, q, opts) {
+            Ok(sol) => {
+                let xm = sol.x.iter().fold(T::zero(), |m, v| if v.abs() > m { v.abs() } else { m });
+                sol.diagnostics.min_eig_x >= -psd * xm
+            }
+            Err(_) => false,
+        }
+    };
+    let two: T = c(2.0);
+    let (mut lo, mut hi);
+    if feasible(T::one()) {
+        hi = T::one();
+        lo = hi / two;
+        let mut k = 0;
+        while feasible(lo) {
+            hi = lo;
+            lo /= two;
+            k += 1;
+            if k > 120 || !(lo > T::zero()) {
+                return Err(RiccatiError::RhoNotBracketed);
+            }
+        }
+    } else {
+        lo = T::one();
+        hi = two;
+        let mut k = 0;
+        while !feasible(hi) {
+            lo = hi;
+            hi *= two;
+            k += 1;
+            if k > 120 || !hi.finite() {
+                return Err(RiccatiError::RhoNotBracketed);
+            }
+        }
+    }
+    let mut k = 0;
+    while hi - lo > rtol * hi && k < 200 {
+        let mid = (lo + hi) / two;
+        if !(mid > lo && mid < hi) {
+            break;
+        }
+        if feasible(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+        k += 1;
+    }
+    Ok(RhoBracket { lo, hi })
+}

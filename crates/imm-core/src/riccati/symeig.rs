@@ -1,0 +1,214 @@
+//! Smallest eigenvalue of a small symmetric matrix (the `min_eig_x` diagnostic).
+//!
+//! The matrix is scaled by a power of two (exact) so that its largest entry is about 1,
+//! reduced to tridiagonal form by the Householder reduction of [`super::schur::hessenberg`]
+//! (for a symmetric input the Hessenberg form is tridiagonal up to rounding; its diagonal and
+//! sub-diagonal define the symmetric tridiagonal matrix used), and the eigenvalues of that
+//! tridiagonal matrix are found by the implicit QL iteration with Wilkinson-type shifts
+//! (EISPACK `tql1`). Every step is backward stable, so (Weyl) the computed smallest eigenvalue
+//! is within about `10 N eps ||X||_2` of the exact one: a relative accuracy of `10 N eps` with
+//! respect to `||X||_2` (`tests` check `100 N eps ||X||_F` against the nonsymmetric QR).
+//! Cost for `N = 4`: about 1.8k instructions, against 5k for the nonsymmetric QR it replaces.
+
+use super::schur::{NoConvergence, Sq, hessenberg};
+use crate::scalar::Real;
+use nalgebra::SMatrix;
+
+/// `sqrt(a^2 + b^2)` without overflow or destructive underflow.
+#[inline]
+fn pythag<T: Real>(a: T, b: T) -> T {
+    let (a, b) = (a.abs(), b.abs());
+    if a > b {
+        let r = b / a;
+        a * (T::one() + r * r).sqrt()
+    } else if b > T::zero() {
+        let r = a / b;
+        b * (T::one() + r * r).sqrt()
+    } else {
+        T::zero()
+    }
+}
+
+/// The smallest eigenvalue of the symmetric `x` (only its entries are read, it is not
+/// re-symmetrised). Non-finite input or a QL iteration that does not converge within 30 sweeps
+/// per eigenvalue gives [`NoConvergence`].
+pub(crate) fn min_eigenvalue<T: Real, const N: usize>(
+    x: &SMatrix<T, N, N>,
+) -> Result<T, NoConvergence> {
+    let zero = T::zero();
+    let mut amax = zero;
+    for v in x.iter() {
+        if !v.finite() {
+            return Err(NoConvergence);
+        }
+        let v = v.abs();
+        amax = if v > amax { v } else { amax };
+    }
+    if amax == zero {
+        return Ok(zero);
+    }
+    // Power-of-two scale to [1, 2): exact, and keeps squares of entries in range.
+    let two = T::one() + T::one();
+    let mut scale = T::one();
+    let mut m = amax;
+    while m >= two {
+        m /= two;
+        scale *= two;
+    }
+    while m < T::one() {
+        m *= two;
+        scale /= two;
+    }
+    let inv = T::one() / scale;
+    let mut h: Sq<T, N> = [[zero; N]; N];
+    for (i, row) in h.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = x[(i, j)] * inv;
+        }
+    }
+    let mut z: Sq<T, N> = [[zero; N]; N];
+    hessenberg(&mut h, &mut z, N, false);
+    let mut d = [zero; N];
+    let mut e = [zero; N];
+    for i in 0..N {
+        d[i] = h[i][i];
+        if i + 1 < N {
+            // Average of the sub- and super-diagonal (equal up to rounding).
+            e[i] = (h[i + 1][i] + h[i][i + 1]) / two;
+        }
+    }
+    tql1(&mut d, &mut e)?;
+    let mut mn = d[0];
+    for &v in d.iter().skip(1) {
+        mn = if v < mn { v } else { mn };
+    }
+    Ok(mn * scale)
+}
+
+/// Eigenvalues (unordered, in `d`) of the symmetric tridiagonal matrix with diagonal `d` and
+/// sub-diagonal `e[..N-1]` (`e[N-1]` is ignored and destroyed): implicit QL with shifts.
+fn tql1<T: Real, const N: usize>(d: &mut [T; N], e: &mut [T; N]) -> Result<(), NoConvergence> {
+    let zero = T::zero();
+    let two = T::one() + T::one();
+    let eps = T::EPSILON;
+    if N == 0 {
+        return Ok(());
+    }
+    e[N - 1] = zero;
+    for l in 0..N {
+        let mut iter = 0u32;
+        loop {
+            let mut m = l;
+            while m + 1 < N {
+                let dd = d[m].abs() + d[m + 1].abs();
+                if e[m].abs() <= eps * dd {
+                    break;
+                }
+                m += 1;
+            }
+            if m == l {
+                break;
+            }
+            iter += 1;
+            if iter > 30 {
+                return Err(NoConvergence);
+            }
+            let mut g = (d[l + 1] - d[l]) / (two * e[l]);
+            let mut r = pythag(g, T::one());
+            let sr = if g >= zero { r } else { -r };
+            g = d[m] - d[l] + e[l] / (g + sr);
+            let (mut s, mut c, mut p) = (T::one(), T::one(), zero);
+            let mut early = false;
+            let mut i = m;
+            while i > l {
+                i -= 1;
+                let f = s * e[i];
+                let b = c * e[i];
+                r = pythag(f, g);
+                e[i + 1] = r;
+                if r == zero {
+                    // Underflow: deflate and restart this eigenvalue.
+                    d[i + 1] -= p;
+                    e[m] = zero;
+                    early = true;
+                    break;
+                }
+                s = f / r;
+                c = g / r;
+                g = d[i + 1] - p;
+                r = (d[i] - g) * s + two * c * b;
+                p = s * r;
+                d[i + 1] = g + p;
+                g = c * r - b;
+            }
+            if early {
+                continue;
+            }
+            d[l] -= p;
+            e[l] = g;
+            e[m] = zero;
+        }
+        if !d[l].finite() {
+            return Err(NoConvergence);
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::riccati::schur::eigenvalues;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    fn check<const N: usize>(seed: &mut u64, scale: f64) {
+        let m = SMatrix::<f64, N, N>::from_fn(|_, _| lcg(seed) * scale);
+        let x = (m + m.transpose()) * 0.5;
+        let got = min_eigenvalue(&x).ok().unwrap();
+        let e = eigenvalues(&x, 480).ok().unwrap();
+        let want = e.re.iter().fold(f64::MAX, |a, &v| a.min(v));
+        let norm = x.norm();
+        assert!((got - want).abs() <= 100.0 * N as f64 * f64::EPSILON * norm, "{got} {want}");
+    }
+
+    #[test]
+    fn matches_qr_on_random_symmetric() {
+        let mut seed = 7u64;
+        for _ in 0..200 {
+            check::<1>(&mut seed, 1.0);
+            check::<2>(&mut seed, 1e-30);
+            check::<3>(&mut seed, 1e30);
+            check::<4>(&mut seed, 1.0);
+            check::<5>(&mut seed, 3.0);
+            check::<8>(&mut seed, 1e-3);
+        }
+    }
+
+    #[test]
+    fn known_spectra() {
+        // diag(3, -2, 5, 1e-9) rotated by a fixed orthogonal matrix (a Householder reflector).
+        let v = nalgebra::SVector::<f64, 4>::from([1.0, 2.0, -1.0, 0.5]).normalize();
+        let h = SMatrix::<f64, 4, 4>::identity() - v * v.transpose() * 2.0;
+        let dg =
+            SMatrix::<f64, 4, 4>::from_diagonal(&nalgebra::SVector::from([3.0, -2.0, 5.0, 1e-9]));
+        let x = h * dg * h.transpose();
+        let x = (x + x.transpose()) * 0.5;
+        assert!((min_eigenvalue(&x).ok().unwrap() + 2.0).abs() < 1e-14);
+        let dg =
+            SMatrix::<f64, 4, 4>::from_diagonal(&nalgebra::SVector::from([3.0, 2.0, 5.0, 1e-9]));
+        let x = h * dg * h.transpose();
+        let x = (x + x.transpose()) * 0.5;
+        assert!((min_eigenvalue(&x).ok().unwrap() - 1e-9).abs() < 1e-14);
+        // Repeated eigenvalues and the identity.
+        let x = SMatrix::<f64, 4, 4>::identity() * 2.0;
+        assert_eq!(min_eigenvalue(&x).ok().unwrap(), 2.0);
+        assert_eq!(min_eigenvalue(&SMatrix::<f64, 3, 3>::zeros()).ok().unwrap(), 0.0);
+        let mut x = SMatrix::<f32, 2, 2>::identity();
+        x[(0, 1)] = f32::NAN;
+        assert!(min_eigenvalue(&x).is_err());
+    }
+}

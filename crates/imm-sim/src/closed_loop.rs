@@ -1,0 +1,307 @@
+//! The closed loop: the nonlinear plant by RK4, the controller at its own period with a
+//! zero-order hold, load steps, sensor noise, and a controller model that may differ from
+//! the plant.
+
+use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::record::TickRecord;
+use imm_core::control::{Design, DesignError, RobustTracker};
+use imm_core::plant::{ImmParams, ImmServo, ParameterError};
+use imm_core::reference::VelocityProfile;
+use imm_core::rk4_step;
+use nalgebra::{SVector, Vector1};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// Simulation step and control period.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Timing {
+    /// Plant RK4 step h \[s\] (default 1e-4).
+    pub h: f64,
+    /// Control period ts \[s\] (default 5e-4), an integer multiple of `h`.
+    pub ts: f64,
+    /// End time \[s\]; `None`: the end of the reference profile.
+    pub t_end: Option<f64>,
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Self { h: 1e-4, ts: 5e-4, t_end: None }
+    }
+}
+
+/// A step of the plant's load force at time `t` \[s\] by `df` \[N\] (unknown to the controller).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoadStep {
+    /// Time of the step \[s\].
+    pub t: f64,
+    /// Change of the load force \[N\].
+    pub df: f64,
+}
+
+/// Gaussian sensor noise added to the measured state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Noise {
+    /// Seed of the generator (ChaCha8): the same seed gives the same run.
+    pub seed: u64,
+    /// Standard deviation per state: rad/s, Pa, m, m/s.
+    pub std: [f64; 4],
+}
+
+/// Everything a closed-loop run needs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimConfig {
+    /// Name of the run (scenario name).
+    pub name: String,
+    /// Parameters of the simulated plant.
+    pub plant: ImmParams<f64>,
+    /// Parameters of the controller's model (equal to `plant` unless mismatch is studied).
+    pub model: ImmParams<f64>,
+    /// The controller design.
+    pub design: Design<f64>,
+    /// The velocity reference.
+    pub profile: VelocityProfile<f64>,
+    /// Step, period and horizon.
+    pub timing: Timing,
+    /// Load steps of the plant.
+    pub load_steps: Vec<LoadStep>,
+    /// Sensor noise, if any.
+    pub noise: Option<Noise>,
+}
+
+impl SimConfig {
+    /// The nominal configuration: default plant = model, default design, the given profile.
+    pub fn nominal(name: &str, profile: VelocityProfile<f64>) -> Self {
+        Self {
+            name: name.to_string(),
+            plant: ImmParams::default(),
+            model: ImmParams::default(),
+            design: Design::paper_default(),
+            profile,
+            timing: Timing::default(),
+            load_steps: Vec::new(),
+            noise: None,
+        }
+    }
+}
+
+/// Why a run could not start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum SimError {
+    /// A plant parameter is invalid.
+    Plant(ParameterError),
+    /// A parameter of the controller's model is invalid.
+    Model(ParameterError),
+    /// The design is invalid or eq. (25) has no solution at the design point.
+    Design(DesignError),
+    /// `h` is not finite and > 0.
+    StepSize,
+    /// `ts` is not finite, > 0 and an integer multiple of `h`.
+    ControlPeriod,
+    /// `t_end` is not finite and > 0.
+    EndTime,
+    /// A load step has a non-finite time or force.
+    LoadStep {
+        /// Index of the load step.
+        index: usize,
+    },
+    /// A noise standard deviation is not finite and >= 0.
+    NoiseStd {
+        /// Index of the state.
+        index: usize,
+    },
+}
+
+impl std::fmt::Display for SimError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Plant(e) => write!(f, "[plant] {e}"),
+            Self::Model(e) => write!(f, "[model] {e}"),
+            Self::Design(e) => write!(f, "[controller] {e}"),
+            Self::StepSize => write!(f, "[timing] h must be finite and > 0"),
+            Self::ControlPeriod => {
+                write!(f, "[timing] ts must be finite, > 0 and an integer multiple of h")
+            }
+            Self::EndTime => write!(f, "[timing] t_end must be finite and > 0"),
+            Self::LoadStep { index } => {
+                write!(f, "[[load_step]] #{index}: t and df must be finite")
+            }
+            Self::NoiseStd { index } => write!(f, "[noise] std[{index}] must be finite and >= 0"),
+        }
+    }
+}
+
+impl std::error::Error for SimError {}
+
+/// The outcome of a run.
+#[derive(Clone, Debug)]
+pub struct SimResult {
+    /// Metrics of the run.
+    pub metrics: Metrics,
+    /// The design-point gain (SI).
+    pub design_gain: [f64; 4],
+}
+
+/// A validated, ready-to-run closed loop.
+#[derive(Clone, Debug)]
+pub struct ClosedLoop {
+    cfg: SimConfig,
+    plant: ImmServo<f64>,
+    tracker: RobustTracker<f64>,
+    substeps: u32,
+    ticks: u64,
+}
+
+impl ClosedLoop {
+    /// Validates the configuration and designs the controller.
+    ///
+    /// # Errors
+    /// [`SimError`] naming the invalid part.
+    pub fn new(cfg: SimConfig) -> Result<Self, SimError> {
+        let plant = ImmServo::new(cfg.plant).map_err(SimError::Plant)?;
+        let model = ImmServo::new(cfg.model).map_err(SimError::Model)?;
+        let tm = cfg.timing;
+        if !(tm.h.is_finite() && tm.h > 0.0) {
+            return Err(SimError::StepSize);
+        }
+        let ratio = tm.ts / tm.h;
+        let substeps = ratio.round();
+        if !(tm.ts.is_finite() && tm.ts > 0.0 && substeps >= 1.0 && (ratio - substeps).abs() < 1e-6)
+        {
+            return Err(SimError::ControlPeriod);
+        }
+        let t_end = tm.t_end.unwrap_or(cfg.profile.duration());
+        if !(t_end.is_finite() && t_end > 0.0) {
+            return Err(SimError::EndTime);
+        }
+        for (index, s) in cfg.load_steps.iter().enumerate() {
+            if !(s.t.is_finite() && s.df.is_finite()) {
+                return Err(SimError::LoadStep { index });
+            }
+        }
+        if let Some(n) = &cfg.noise {
+            for (index, s) in n.std.iter().enumerate() {
+                if !(s.is_finite() && *s >= 0.0) {
+                    return Err(SimError::NoiseStd { index });
+                }
+            }
+        }
+        let tracker = RobustTracker::new(model, cfg.design).map_err(SimError::Design)?;
+        // ticks at t = k ts for k = 0..ticks, covering [0, t_end)
+        let ticks = ((t_end / tm.ts) - 1e-9).ceil().max(1.0) as u64;
+        Ok(Self { cfg, plant, tracker, substeps: substeps as u32, ticks })
+    }
+
+    /// Number of control ticks of the run.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    /// The plant with the load force in effect at time `t`.
+    fn plant_at(&self, t: f64) -> ImmServo<f64> {
+        let df: f64 = self.cfg.load_steps.iter().filter(|s| s.t <= t).map(|s| s.df).sum();
+        if df == 0.0 {
+            return self.plant;
+        }
+        let p = ImmParams { fl: self.cfg.plant.fl + df, ..self.cfg.plant };
+        // fl only has to be finite, which the load-step validation guarantees
+        ImmServo::new(p).unwrap_or(self.plant)
+    }
+
+    /// Runs the loop, calling `on_tick` with every control tick's record. The plant starts in
+    /// equilibrium at rest at y = 0 (pressure holding its own load).
+    ///
+    /// `on_tick` may stop the run early by returning an error, which is passed through.
+    pub fn run<E>(
+        &mut self,
+        mut on_tick: impl FnMut(&TickRecord) -> Result<(), E>,
+    ) -> Result<SimResult, E> {
+        let ts = self.cfg.timing.ts;
+        let h = ts / f64::from(self.substeps);
+        self.tracker.reset();
+        let start = self.plant.flat_reference(&self.cfg.profile.sample(0.0));
+        let mut x: SVector<f64, 4> = start.x;
+        let mut rng = ChaCha8Rng::seed_from_u64(self.cfg.noise.map_or(0, |n| n.seed));
+        let normals: Option<[Normal<f64>; 4]> = self.cfg.noise.and_then(|n| {
+            let mk = |s: f64| Normal::new(0.0, s).ok();
+            Some([mk(n.std[0])?, mk(n.std[1])?, mk(n.std[2])?, mk(n.std[3])?])
+        });
+        let mut acc = MetricsAccumulator::new(ts);
+        let mut plant = self.plant_at(0.0);
+        for k in 0..self.ticks {
+            let t = k as f64 * ts;
+            let r = self.tracker.reference(&self.cfg.profile.sample(t));
+            let mut xm = x;
+            if let Some(nd) = &normals {
+                for i in 0..4 {
+                    xm[i] += nd[i].sample(&mut rng);
+                }
+            }
+            let out = self.tracker.update(&xm, &r);
+            let e = x - r.x;
+            acc.add(
+                &[e[0], e[1], e[2], e[3]],
+                out.u,
+                out.status.saturated(),
+                out.status.riccati_failed(),
+            );
+            let rec = TickRecord {
+                t,
+                x: [x[0], x[1], x[2], x[3]],
+                x_meas: [xm[0], xm[1], xm[2], xm[3]],
+                x_ref: [r.x[0], r.x[1], r.x[2], r.x[3]],
+                u: out.u,
+                u_ff: out.u_ff,
+                u_unsat: out.u_unsat,
+                saturated: out.status.saturated(),
+                gain: [out.gain[0], out.gain[1], out.gain[2], out.gain[3]],
+                riccati_residual: out.residual,
+                riccati_min_eig: out.min_eig,
+                status: out.status.as_str(),
+                load_force: plant.params().fl,
+            };
+            on_tick(&rec)?;
+            let u = Vector1::new(out.u);
+            for j in 0..self.substeps {
+                let tj = t + f64::from(j) * h;
+                if !self.cfg.load_steps.is_empty() {
+                    plant = self.plant_at(tj);
+                }
+                x = rk4_step(&plant, &x, &u, h);
+            }
+        }
+        let g = self.tracker.design_gain();
+        Ok(SimResult { metrics: acc.finish(), design_gain: [g[0], g[1], g[2], g[3]] })
+    }
+}
+
+/// Runs a configuration and returns its metrics (no per-tick output).
+///
+/// # Errors
+/// [`SimError`] if the configuration is invalid.
+pub fn simulate(cfg: SimConfig) -> Result<SimResult, SimError> {
+    let mut cl = ClosedLoop::new(cfg)?;
+    cl.run(|_| Ok::<(), std::convert::Infallible>(())).map_err(|e| match e {})
+}
+
+/// Runs a configuration and keeps every tick's record.
+///
+/// # Errors
+/// [`SimError`] if the configuration is invalid.
+pub fn simulate_recorded(cfg: SimConfig) -> Result<(SimResult, Vec<TickRecord>), SimError> {
+    let mut cl = ClosedLoop::new(cfg)?;
+    let mut recs = Vec::with_capacity(cl.ticks() as usize);
+    let res = cl
+        .run(|r| {
+            recs.push(*r);
+            Ok::<(), std::convert::Infallible>(())
+        })
+        .map_err(|e| match e {})?;
+    Ok((res, recs))
+}

@@ -1,0 +1,471 @@
+//! Scenario files (TOML): plant, controller model, design, reference, timing, loads, noise.
+//!
+//! Parsing is strict: an unknown field, a field of the wrong type, or an invalid value is an
+//! error that names the field (for example `plant.kv` or `controller.policy`). Every field is
+//! optional; omitted fields take the defaults of model.md (see `scenarios/README.md`).
+//!
+//! ```toml
+//! name = "vd1"
+//! description = "..."
+//! [plant]                # kv td beta_e vg a1 dp ct bp k mt fl u_min u_max y_min y_max (SI)
+//! mt = 60.0
+//! [model]                # the same names; overrides [plant] for the controller's model only
+//! [controller]
+//! q = [0.01, 0.1, 1.0, 100.0]   # diagonal of Qs, scaled units
+//! r = 0.1
+//! rho = 15.0
+//! n = [1.0, 1.0, 1.0, 1.0]      # diagonal of N
+//! scale = [60.0, 5e6, 0.1, 0.1] # T: rad/s, Pa, m, m/s per scaled unit
+//! policy = "every_tick"         # every_tick | every_k | warm | frozen | schedule
+//! k = 10                        # solve period of every_k
+//! feedforward = true            # false: the paper's pure law u = -K E
+//! [reference]
+//! stages = [[0.04, 0.010], [0.1, 0.040]]  # [velocity m/s, stroke m]
+//! blend = 0.03                  # s
+//! stop = true                   # end with a blend to rest
+//! # or: setpoint = 0.05 (m/s) with duration = 0.3 (s)
+//! [timing]
+//! h = 1e-4                      # plant RK4 step, s
+//! ts = 5e-4                     # control period, s
+//! t_end = 1.82                  # s (default: end of the profile)
+//! [[load_step]]
+//! t = 0.9                       # s
+//! df = 3000.0                   # N
+//! [noise]
+//! seed = 1
+//! std = [0.5, 2e4, 1e-5, 1e-4]  # rad/s, Pa, m, m/s
+//! ```
+
+use crate::closed_loop::{LoadStep, Noise, SimConfig, SimError, Timing};
+use imm_core::control::{Design, GainPolicy};
+use imm_core::plant::ImmParams;
+use imm_core::reference::{ProfileError, Stage, VelocityProfile};
+use nalgebra::SVector;
+use serde::Deserialize;
+use std::path::Path;
+
+/// Why a scenario could not be loaded. The message names the file and the field.
+#[derive(Debug)]
+#[non_exhaustive]
+pub enum ScenarioError {
+    /// The file could not be read.
+    Io {
+        /// The path.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// TOML syntax error, unknown field, or a field of the wrong type.
+    Parse {
+        /// The path (or `<string>`).
+        path: String,
+        /// The parser's message, which names the field and its line.
+        message: String,
+    },
+    /// A field has an invalid value.
+    Invalid {
+        /// The path (or `<string>`).
+        path: String,
+        /// The field, e.g. `plant.kv`.
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
+}
+
+impl std::fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Io { path, source } => write!(f, "{path}: cannot read scenario: {source}"),
+            Self::Parse { path, message } => write!(f, "{path}: {message}"),
+            Self::Invalid { path, field, message } => {
+                write!(f, "{path}: invalid field `{field}`: {message}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Io { source, .. } => Some(source),
+            _ => None,
+        }
+    }
+}
+
+impl ScenarioError {
+    /// The offending field (`plant.kv`, ...), when one is known.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            Self::Invalid { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+}
+
+/// The raw scenario file: every field optional, unknown fields rejected.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Name of the scenario (default: the file stem).
+    pub name: Option<String>,
+    /// Free text.
+    pub description: Option<String>,
+    /// The simulated plant.
+    #[serde(default)]
+    pub plant: ParamsFile,
+    /// Overrides of `plant` for the controller's model.
+    #[serde(default)]
+    pub model: ParamsFile,
+    /// The controller design.
+    #[serde(default)]
+    pub controller: ControllerFile,
+    /// The velocity reference.
+    #[serde(default)]
+    pub reference: ReferenceFile,
+    /// Step, period and horizon.
+    #[serde(default)]
+    pub timing: TimingFile,
+    /// Load steps of the plant (unknown to the controller).
+    #[serde(default)]
+    pub load_step: Vec<LoadStepFile>,
+    /// Sensor noise.
+    pub noise: Option<NoiseFile>,
+}
+
+/// `[plant]` / `[model]`: [`ImmParams`] fields, SI units.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+#[allow(missing_docs)]
+pub struct ParamsFile {
+    pub kv: Option<f64>,
+    pub td: Option<f64>,
+    pub beta_e: Option<f64>,
+    pub vg: Option<f64>,
+    pub a1: Option<f64>,
+    pub dp: Option<f64>,
+    pub ct: Option<f64>,
+    pub bp: Option<f64>,
+    pub k: Option<f64>,
+    pub mt: Option<f64>,
+    pub fl: Option<f64>,
+    pub u_min: Option<f64>,
+    pub u_max: Option<f64>,
+    pub y_min: Option<f64>,
+    pub y_max: Option<f64>,
+}
+
+impl ParamsFile {
+    fn apply(&self, p: &mut ImmParams<f64>) {
+        let set = |dst: &mut f64, v: Option<f64>| {
+            if let Some(v) = v {
+                *dst = v;
+            }
+        };
+        set(&mut p.kv, self.kv);
+        set(&mut p.td, self.td);
+        set(&mut p.beta_e, self.beta_e);
+        set(&mut p.vg, self.vg);
+        set(&mut p.a1, self.a1);
+        set(&mut p.dp, self.dp);
+        set(&mut p.ct, self.ct);
+        set(&mut p.bp, self.bp);
+        set(&mut p.k, self.k);
+        set(&mut p.mt, self.mt);
+        set(&mut p.fl, self.fl);
+        set(&mut p.u_min, self.u_min);
+        set(&mut p.u_max, self.u_max);
+        set(&mut p.y_min, self.y_min);
+        set(&mut p.y_max, self.y_max);
+    }
+}
+
+/// `[controller]`.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerFile {
+    /// Diagonal of Qs (scaled units).
+    pub q: Option<[f64; 4]>,
+    /// Input weight r.
+    pub r: Option<f64>,
+    /// Robustness level rho.
+    pub rho: Option<f64>,
+    /// Diagonal of N.
+    pub n: Option<[f64; 4]>,
+    /// State scaling T (rad/s, Pa, m, m/s).
+    pub scale: Option<[f64; 4]>,
+    /// Gain policy.
+    pub policy: Option<PolicyName>,
+    /// Solve period of `every_k` \[ticks\].
+    pub k: Option<u32>,
+    /// Feedforward on (default) or the paper's pure law.
+    pub feedforward: Option<bool>,
+    /// Velocities of the gain table of `schedule` \[m/s\].
+    pub schedule: Option<Vec<f64>>,
+    /// Design-point velocity \[m/s\].
+    pub design_velocity: Option<f64>,
+    /// Newton-Kleinman refinement steps of each solve.
+    pub refinement_steps: Option<u8>,
+}
+
+/// The gain policies by their scenario-file names.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+#[allow(missing_docs)]
+pub enum PolicyName {
+    EveryTick,
+    EveryK,
+    Warm,
+    Frozen,
+    Schedule,
+}
+
+/// `[reference]`: stages (with blend and stop) or a setpoint (with duration).
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceFile {
+    /// Stages `[velocity m/s, stroke m]`.
+    pub stages: Option<Vec<[f64; 2]>>,
+    /// Blend duration \[s\] (default 0.03).
+    pub blend: Option<f64>,
+    /// End with a blend to rest (default true).
+    pub stop: Option<bool>,
+    /// Setpoint velocity \[m/s\].
+    pub setpoint: Option<f64>,
+    /// Setpoint duration \[s\] (default 0.3).
+    pub duration: Option<f64>,
+}
+
+/// `[timing]`.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TimingFile {
+    /// Plant step \[s\].
+    pub h: Option<f64>,
+    /// Control period \[s\].
+    pub ts: Option<f64>,
+    /// End time \[s\].
+    pub t_end: Option<f64>,
+}
+
+/// `[[load_step]]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LoadStepFile {
+    /// Time \[s\].
+    pub t: f64,
+    /// Force change \[N\].
+    pub df: f64,
+}
+
+/// `[noise]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseFile {
+    /// Seed (default 0).
+    #[serde(default)]
+    pub seed: u64,
+    /// Standard deviations: rad/s, Pa, m, m/s.
+    pub std: [f64; 4],
+}
+
+/// A loaded scenario: the run configuration and the text it came from.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    /// The run configuration.
+    pub config: SimConfig,
+    /// The scenario text (logged as metadata).
+    pub text: String,
+    /// Description from the file.
+    pub description: String,
+}
+
+/// Reads and validates a scenario file.
+///
+/// # Errors
+/// [`ScenarioError`] naming the file and the field.
+pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| ScenarioError::Io { path: path.display().to_string(), source })?;
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    parse(&text, &path.display().to_string(), &stem)
+}
+
+/// Parses and validates scenario text; `origin` names it in errors, `default_name` is used when
+/// the file has no `name`.
+///
+/// # Errors
+/// [`ScenarioError`] naming the field.
+pub fn parse(text: &str, origin: &str, default_name: &str) -> Result<Scenario, ScenarioError> {
+    let file: ScenarioFile = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+        path: origin.to_string(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    let config = build(&file, default_name).map_err(|(field, message)| ScenarioError::Invalid {
+        path: origin.to_string(),
+        field,
+        message,
+    })?;
+    Ok(Scenario {
+        config,
+        text: text.to_string(),
+        description: file.description.unwrap_or_default(),
+    })
+}
+
+type FieldError = (String, String);
+
+fn bad(field: &str, message: impl std::fmt::Display) -> FieldError {
+    (field.to_string(), message.to_string())
+}
+
+/// Turns a parsed file into a validated [`SimConfig`] (every check that names a field).
+///
+/// # Errors
+/// `(field, message)` of the first invalid field.
+pub fn build(file: &ScenarioFile, default_name: &str) -> Result<SimConfig, FieldError> {
+    let mut plant = ImmParams::<f64>::default();
+    file.plant.apply(&mut plant);
+    plant.validate().map_err(|e| bad(&format!("plant.{}", e.field()), e))?;
+    let mut model = plant;
+    file.model.apply(&mut model);
+    model.validate().map_err(|e| bad(&format!("model.{}", e.field()), e))?;
+
+    let c = &file.controller;
+    let mut design = Design::<f64>::paper_default();
+    design.u_min = model.u_min;
+    design.u_max = model.u_max;
+    if let Some(q) = c.q {
+        design.q = SVector::from(q);
+    }
+    if let Some(r) = c.r {
+        design.r = r;
+    }
+    if let Some(rho) = c.rho {
+        design.rho = rho;
+    }
+    if let Some(n) = c.n {
+        design.n = SVector::from(n);
+    }
+    if let Some(s) = c.scale {
+        design.scale = SVector::from(s);
+    }
+    if let Some(f) = c.feedforward {
+        design.feedforward = f;
+    }
+    if let Some(v) = c.design_velocity {
+        design.design_velocity = v;
+    }
+    if let Some(n) = c.refinement_steps {
+        design.riccati.max_refinement_steps = n;
+    }
+    design.policy = match c.policy.unwrap_or(PolicyName::EveryTick) {
+        PolicyName::EveryTick => GainPolicy::EveryTick,
+        PolicyName::EveryK => GainPolicy::EveryK { k: c.k.unwrap_or(10) },
+        PolicyName::Warm => GainPolicy::Warm,
+        PolicyName::Frozen => GainPolicy::Frozen,
+        PolicyName::Schedule => GainPolicy::Schedule,
+    };
+    if c.k.is_some() && c.policy != Some(PolicyName::EveryK) {
+        return Err(bad("controller.k", "only meaningful with policy = \"every_k\""));
+    }
+    if let Some(v) = &c.schedule {
+        if v.len() < 2 || v.len() > design.schedule_velocities.len() {
+            return Err(bad("controller.schedule", "needs 2..=8 velocities"));
+        }
+        design.schedule_velocities[..v.len()].copy_from_slice(v);
+        design.schedule_len = v.len();
+    }
+    design.validate().map_err(|e| {
+        use imm_core::control::DesignError as D;
+        let field = match e {
+            D::Q { .. } => "controller.q",
+            D::R => "controller.r",
+            D::Rho | D::RhoBelowCritical { .. } => "controller.rho",
+            D::N { .. } => "controller.n",
+            D::Scale { .. } => "controller.scale",
+            D::InputLimits => "model.u_max",
+            D::SolvePeriod => "controller.k",
+            D::DesignPoint => "controller.design_velocity",
+            D::Schedule => "controller.schedule",
+            _ => "controller",
+        };
+        bad(field, e)
+    })?;
+
+    let r = &file.reference;
+    let blend = r.blend.unwrap_or(0.03);
+    let profile = match (&r.stages, r.setpoint) {
+        (Some(_), Some(_)) => {
+            return Err(bad("reference", "give either `stages` or `setpoint`, not both"));
+        }
+        (Some(st), None) => {
+            if r.duration.is_some() {
+                return Err(bad("reference.duration", "only meaningful with `setpoint`"));
+            }
+            let stages: Vec<Stage<f64>> =
+                st.iter().map(|s| Stage { velocity: s[0], stroke: s[1] }).collect();
+            VelocityProfile::multi_stage(&stages, blend, r.stop.unwrap_or(true))
+        }
+        (None, Some(v)) => {
+            if r.stop.is_some() {
+                return Err(bad("reference.stop", "only meaningful with `stages`"));
+            }
+            VelocityProfile::setpoint(v, r.duration.unwrap_or(0.3), blend)
+        }
+        (None, None) => return Err(bad("reference", "needs `stages` or `setpoint`")),
+    }
+    .map_err(|e| {
+        let field = match e {
+            ProfileError::Blend => "reference.blend".to_string(),
+            ProfileError::Duration => "reference.duration".to_string(),
+            ProfileError::Velocity { stage } if r.setpoint.is_some() && stage == 0 => {
+                "reference.setpoint".to_string()
+            }
+            ProfileError::Velocity { stage } | ProfileError::Stroke { stage } => {
+                format!("reference.stages[{stage}]")
+            }
+            _ => "reference.stages".to_string(),
+        };
+        bad(&field, e)
+    })?;
+
+    let d = Timing::default();
+    let timing = Timing {
+        h: file.timing.h.unwrap_or(d.h),
+        ts: file.timing.ts.unwrap_or(d.ts),
+        t_end: file.timing.t_end,
+    };
+    let load_steps: Vec<LoadStep> =
+        file.load_step.iter().map(|s| LoadStep { t: s.t, df: s.df }).collect();
+    let noise = file.noise.as_ref().map(|n| Noise { seed: n.seed, std: n.std });
+    let cfg = SimConfig {
+        name: file.name.clone().unwrap_or_else(|| default_name.to_string()),
+        plant,
+        model,
+        design,
+        profile,
+        timing,
+        load_steps,
+        noise,
+    };
+    // The remaining checks (timing, loads, noise; the design solve itself) name their field too.
+    crate::closed_loop::ClosedLoop::new(cfg.clone()).map_err(|e| {
+        let field = match e {
+            SimError::StepSize => "timing.h".to_string(),
+            SimError::ControlPeriod => "timing.ts".to_string(),
+            SimError::EndTime => "timing.t_end".to_string(),
+            SimError::LoadStep { index } => format!("load_step[{index}]"),
+            SimError::NoiseStd { index } => format!("noise.std[{index}]"),
+            SimError::Design(imm_core::control::DesignError::RhoBelowCritical { .. }) => {
+                "controller.rho".to_string()
+            }
+            SimError::Design(_) => "controller".to_string(),
+            SimError::Plant(p) => format!("plant.{}", p.field()),
+            SimError::Model(p) => format!("model.{}", p.field()),
+        };
+        bad(&field, e)
+    })?;
+    Ok(cfg)
+}

@@ -1,0 +1,451 @@
+//! Integration tests of `imm_sim::riccati_dyn`: CAREX benchmarks, scipy fixtures, random
+//! stabilisable systems (proptest), garbage input, and the IMM H-infinity design.
+//!
+//! Data: `tests/data/carex_slicot_dat.json` (a copy of `shared/carex/carex_slicot_dat.json`, CAREX
+//! examples from SLICOT with high-precision `X_ref`) and `tests/data/riccati_dyn_scipy.json`
+//! (written by `tests/data/gen_riccati_dyn.py`, see its header).
+
+use faer::{Mat, MatRef, mat};
+use imm_sim::riccati_dyn::{
+    DynOptions, DynRiccatiError, DynSolution, hinf_quadratic_dyn, lqr_quadratic_dyn, solve_care_dyn,
+};
+use proptest::prelude::*;
+use proptest::test_runner::FileFailurePersistence;
+
+/// Loader for the CAREX JSON (serde_json is a dev-dependency, so the helper lives here).
+mod carex {
+    use faer::Mat;
+    use serde_json::Value;
+
+    /// One CAREX example: `A^T X + X A - X G X + Q = 0`, `G = B R^-1 B^T`.
+    pub struct Example {
+        pub name: String,
+        pub a: Mat<f64>,
+        pub b: Mat<f64>,
+        pub r: Mat<f64>,
+        pub q: Mat<f64>,
+        pub x_ref: Mat<f64>,
+        /// Condition number stored with the data set.
+        pub cond: f64,
+    }
+
+    pub fn matrix(v: &Value) -> Mat<f64> {
+        let rows: Vec<Vec<f64>> = v
+            .as_array()
+            .expect("matrix is an array of rows")
+            .iter()
+            .map(|row| {
+                row.as_array()
+                    .expect("row is an array")
+                    .iter()
+                    .map(|x| x.as_f64().expect("entry is a number"))
+                    .collect()
+            })
+            .collect();
+        let nc = rows.first().map_or(0, Vec::len);
+        Mat::from_fn(rows.len(), nc, |i, j| rows[i][j])
+    }
+
+    pub fn load() -> Vec<Example> {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/carex_slicot_dat.json");
+        let text = std::fs::read_to_string(path).expect("read CAREX json");
+        let v: Value = serde_json::from_str(&text).expect("parse CAREX json");
+        v.as_array()
+            .expect("top level is a list")
+            .iter()
+            .map(|e| Example {
+                name: e["name"].as_str().expect("name").to_owned(),
+                a: matrix(&e["A"]),
+                b: matrix(&e["B"]),
+                r: matrix(&e["R"]),
+                q: matrix(&e["Q"]),
+                x_ref: matrix(&e["X_ref"]),
+                cond: e["cond"].as_f64().expect("cond"),
+            })
+            .collect()
+    }
+
+    pub fn get(name: &str) -> Example {
+        load().into_iter().find(|e| e.name == name).expect("example present")
+    }
+}
+
+fn rel_err(x: MatRef<'_, f64>, x_ref: MatRef<'_, f64>) -> f64 {
+    (x - x_ref).norm_l2() / x_ref.norm_l2()
+}
+
+fn run_carex(name: &str, tol: f64) -> DynSolution {
+    let e = carex::get(name);
+    let s = lqr_quadratic_dyn(e.b.as_ref(), e.r.as_ref()).expect("S");
+    let sol = solve_care_dyn(e.a.as_ref(), s.as_ref(), e.q.as_ref(), &DynOptions::default())
+        .unwrap_or_else(|err| panic!("{name}: {err}"));
+    let err = rel_err(sol.x.as_ref(), e.x_ref.as_ref());
+    let unrefined = DynOptions { max_refinement_steps: 0, ..DynOptions::default() };
+    let err0 = solve_care_dyn(e.a.as_ref(), s.as_ref(), e.q.as_ref(), &unrefined)
+        .map(|s0| rel_err(s0.x.as_ref(), e.x_ref.as_ref()))
+        .unwrap_or(f64::NAN);
+    println!(
+        "{name}: n={} cond={:.1e} forward error {err:.2e} (unrefined {err0:.2e}), rel residual \
+         {:.1e}, steps {}, rcond(X1) {:.1e}, max Re cl {:.3e}",
+        e.a.nrows(),
+        e.cond,
+        sol.diagnostics.rel_residual,
+        sol.diagnostics.refinement_steps,
+        sol.diagnostics.rcond_x1,
+        sol.diagnostics.max_closed_loop_real
+    );
+    assert!(err <= tol, "{name}: forward error {err:e} > {tol:e}");
+    assert!(sol.diagnostics.max_closed_loop_real < 0.0);
+    sol
+}
+
+// Tolerances: forward error of a backward-stable solver is about cond * eps; the CAREX `cond`
+// field is the exact (Kronecker) condition number for 1.3-1.6 and a power-iteration estimate
+// for 2.9. Each constant is the measured error rounded up by about one order of magnitude.
+
+/// CAREX 1.3 (L-1011, n = 4, cond 2.0e1): measured 5.4e-17 (cond * eps = 4e-15).
+const TOL_CAREX_1_3: f64 = 1e-14;
+/// CAREX 1.4 (distillation column, n = 8, cond 5.2e1, indefinite Q and X): measured 1.5e-16.
+const TOL_CAREX_1_4: f64 = 1e-14;
+/// CAREX 1.5 (ammonia reactor, n = 9, cond 9.4e2): measured 9.5e-16 (cond * eps = 2e-13).
+const TOL_CAREX_1_5: f64 = 1e-13;
+/// CAREX 1.6 (J-100 jet engine, n = 30): ill-conditioned, cond 3.7e9, so the a-priori bound
+/// cond * eps = 8e-7 would allow far more; measured 5.7e-16 after two Newton steps (5.2e-15
+/// unrefined; scipy 4.5e-15, SLICOT SB02MD 4.9e-12). The tolerance keeps 2-3 orders of margin.
+const TOL_CAREX_1_6: f64 = 1e-13;
+/// CAREX 2.9 LQR (B-767 flutter, n = 55, cond ~5.3e12, cond * eps = 1e-3): measured 2.0e-16
+/// (6.0e-13 unrefined; scipy 5.4e-15, SB02MD 3.4e-6).
+const TOL_CAREX_2_9_LQR: f64 = 1e-13;
+/// CAREX 2.9 Kalman (dual data, n = 55, cond ~2.4e11, cond * eps = 5e-5): measured 9.8e-13
+/// (1.4e-12 unrefined; scipy 1.2e-12, SB02MD 1.8e-7). X_ref itself moved by 1.2e-12 in its last
+/// high-precision correction, so errors near 1e-12 are at the level of the reference.
+const TOL_CAREX_2_9_KALMAN: f64 = 1e-11;
+
+#[test]
+fn carex_1_3_n4() {
+    run_carex("carex1.3_n4", TOL_CAREX_1_3);
+}
+
+#[test]
+fn carex_1_4_n8() {
+    run_carex("carex1.4_n8", TOL_CAREX_1_4);
+}
+
+#[test]
+fn carex_1_5_n9() {
+    run_carex("carex1.5_n9", TOL_CAREX_1_5);
+}
+
+#[test]
+fn carex_1_6_n30() {
+    run_carex("carex1.6_n30", TOL_CAREX_1_6);
+}
+
+#[test]
+fn carex_2_9_lqr_n55() {
+    run_carex("carex2.9_lqr_n55", TOL_CAREX_2_9_LQR);
+}
+
+#[test]
+fn carex_2_9_kalman_n55() {
+    run_carex("carex2.9_kalman_n55", TOL_CAREX_2_9_KALMAN);
+}
+
+/// scipy fixtures are random, modestly conditioned problems; scipy's own relative residual
+/// reaches 1e-12 on the n = 20 case, so agreement to 1e-9 is the independent check.
+const TOL_SCIPY_AGREEMENT: f64 = 1e-9;
+
+#[test]
+fn agrees_with_scipy_fixtures() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/riccati_dyn_scipy.json");
+    let text = std::fs::read_to_string(path).expect("read fixtures");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("parse fixtures");
+    let cases = v["cases"].as_array().expect("cases");
+    assert!(cases.len() >= 10);
+    for c in cases {
+        let name = c["name"].as_str().expect("name");
+        let a = carex::matrix(&c["A"]);
+        let s = carex::matrix(&c["S"]);
+        let q = carex::matrix(&c["Q"]);
+        let x_ref = carex::matrix(&c["X"]);
+        let sol = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default())
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let err = rel_err(sol.x.as_ref(), x_ref.as_ref());
+        println!(
+            "{name}: |X - X_scipy|/|X_scipy| = {err:.2e}, rel residual {:.1e}",
+            sol.diagnostics.rel_residual
+        );
+        assert!(err < TOL_SCIPY_AGREEMENT, "{name}: {err:e}");
+    }
+}
+
+/// Residual bound for random problems. Most draws reach 1e-16 .. 1e-13, but ill-conditioned
+/// single-input draws (n = 13, m = 1: ||X|| = 5e6, rcond(X1) = 6e-8) reach only 5e-11 after the
+/// default two Newton steps; the bound is the solver's own acceptance bound, re-checked here with
+/// an independently computed residual.
+const TOL_RANDOM_RESIDUAL: f64 = imm_sim::riccati_dyn::RESIDUAL_TOL;
+
+fn random_problem(n: usize, m: usize, vals: &[f64]) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
+    let mut it = vals.iter().copied().cycle();
+    let a = Mat::from_fn(n, n, |_, _| it.next().unwrap_or(0.0));
+    let b = Mat::from_fn(n, m, |_, _| it.next().unwrap_or(0.0));
+    let c = Mat::from_fn(n.div_ceil(2), n, |_, _| it.next().unwrap_or(0.0));
+    let mut q = c.transpose() * &c;
+    for i in 0..n {
+        q[(i, i)] += 0.1;
+    }
+    let s = b.as_ref() * b.transpose();
+    (a, s, q)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: 96,
+        failure_persistence: Some(Box::new(FileFailurePersistence::Direct(
+            "tests/data/riccati_dyn.proptest-regressions",
+        ))),
+        ..ProptestConfig::default()
+    })]
+
+    /// Random (generically stabilisable) LQR problems, n = 1..20: either a named error or a
+    /// verified solution whose residual is small and whose closed loop is stable; the residual
+    /// and stability are re-checked here independently of the solver's own diagnostics.
+    #[test]
+    fn random_lqr_is_solved_or_refused(
+        n in 1_usize..=20,
+        m in 1_usize..=3,
+        vals in proptest::collection::vec(-2.0_f64..2.0, 64..512),
+    ) {
+        let (a, s, q) = random_problem(n, m, &vals);
+        match solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default()) {
+            Ok(sol) => {
+                let x = &sol.x;
+                let r = a.transpose() * x + x * &a - x * &s * x + &q;
+                let den = q.norm_l2() + 2.0 * (a.transpose() * x).norm_l2()
+                    + (x * &s * x).norm_l2();
+                let rel = r.norm_l2() / den;
+                prop_assert!(
+                    rel < TOL_RANDOM_RESIDUAL,
+                    "rel {rel:e} diag {:?} |X| {:e}",
+                    sol.diagnostics,
+                    x.norm_l2()
+                );
+                let acl = &a - &s * x;
+                let ev = acl.eigenvalues().map_err(|_| TestCaseError::fail("eig"))?;
+                prop_assert!(ev.iter().all(|z| z.re < 0.0));
+                prop_assert!(sol.diagnostics.min_eig_x > -1e-9 * x.norm_l2());
+            }
+            Err(e) => {
+                // Refusals must be one of the documented numerical verdicts.
+                prop_assert!(matches!(
+                    e,
+                    DynRiccatiError::ImaginaryAxisEigenvalue { .. }
+                        | DynRiccatiError::WrongStableCount { .. }
+                        | DynRiccatiError::X1Singular { .. }
+                        | DynRiccatiError::NotStabilising { .. }
+                        | DynRiccatiError::ResidualTooLarge { .. }
+                ), "unexpected error {e}");
+            }
+        }
+    }
+
+    /// Arbitrary finite garbage never panics.
+    #[test]
+    fn arbitrary_input_never_panics(
+        n in 1_usize..=6,
+        vals in proptest::collection::vec(prop_oneof![
+            -1e3_f64..1e3,
+            Just(0.0),
+            Just(1e300),
+            Just(-1e300),
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(1e-300),
+        ], 8..128),
+    ) {
+        let mut it = vals.iter().copied().cycle();
+        let a = Mat::from_fn(n, n, |_, _| it.next().unwrap_or(0.0));
+        let s0 = Mat::from_fn(n, n, |_, _| it.next().unwrap_or(0.0));
+        let s = &s0 + s0.transpose();
+        let q0 = Mat::from_fn(n, n, |_, _| it.next().unwrap_or(0.0));
+        let q = q0.transpose() * &q0;
+        if let Ok(sol) = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default()) {
+            prop_assert!(sol.diagnostics.max_closed_loop_real < 0.0);
+            prop_assert!(sol.diagnostics.rel_residual <= 1e-10);
+        }
+    }
+}
+
+#[test]
+fn garbage_inputs_are_named_errors() {
+    let o = DynOptions::default();
+    let good_a = mat![[0.0, 1.0], [0.0, 0.0]];
+    let good_s = mat![[0.0, 0.0], [0.0, 1.0]];
+    let good_q = mat![[1.0, 0.0], [0.0, 1.0]];
+    let with = |v: f64| mat![[v, 1.0], [0.0, 0.0]];
+
+    let e = solve_care_dyn(with(f64::NAN).as_ref(), good_s.as_ref(), good_q.as_ref(), &o);
+    assert!(matches!(e, Err(DynRiccatiError::NonFinite { .. })), "{e:?}");
+    let e = solve_care_dyn(good_a.as_ref(), good_s.as_ref(), with(f64::INFINITY).as_ref(), &o);
+    assert!(matches!(e, Err(DynRiccatiError::NonFinite { .. })), "{e:?}");
+    let e = solve_care_dyn(with(1e300).as_ref(), good_s.as_ref(), good_q.as_ref(), &o);
+    assert!(matches!(e, Err(DynRiccatiError::MagnitudeOutOfRange { .. })), "{e:?}");
+
+    // Zero matrices: every Hamiltonian eigenvalue is zero.
+    let z = Mat::<f64>::zeros(3, 3);
+    let e = solve_care_dyn(z.as_ref(), z.as_ref(), z.as_ref(), &o);
+    assert!(matches!(e, Err(DynRiccatiError::ImaginaryAxisEigenvalue { .. })), "{e:?}");
+
+    // Shapes.
+    let e = solve_care_dyn(mat![[1.0, 2.0]].as_ref(), good_s.as_ref(), good_q.as_ref(), &o);
+    assert!(matches!(e, Err(DynRiccatiError::NotSquare { .. })), "{e:?}");
+    let e = solve_care_dyn(good_a.as_ref(), mat![[1.0]].as_ref(), good_q.as_ref(), &o);
+    assert!(matches!(e, Err(DynRiccatiError::ShapeMismatch { .. })), "{e:?}");
+    let e = solve_care_dyn(
+        Mat::<f64>::zeros(0, 0).as_ref(),
+        Mat::<f64>::zeros(0, 0).as_ref(),
+        Mat::<f64>::zeros(0, 0).as_ref(),
+        &o,
+    );
+    assert!(matches!(e, Err(DynRiccatiError::Empty)), "{e:?}");
+
+    // Asymmetry.
+    let e =
+        solve_care_dyn(good_a.as_ref(), mat![[0.0, 1.0], [0.0, 1.0]].as_ref(), good_q.as_ref(), &o);
+    assert!(matches!(e, Err(DynRiccatiError::NotSymmetric { .. })), "{e:?}");
+    let e =
+        solve_care_dyn(good_a.as_ref(), good_s.as_ref(), mat![[1.0, 0.5], [0.0, 1.0]].as_ref(), &o);
+    assert!(matches!(e, Err(DynRiccatiError::NotSymmetric { .. })), "{e:?}");
+
+    // Non-stabilisable: an unstable mode (eigenvalue 1) that B cannot reach.
+    let a = mat![[1.0, 0.0], [0.0, -1.0]];
+    let s = lqr_quadratic_dyn(mat![[0.0], [1.0]].as_ref(), mat![[1.0]].as_ref()).expect("S");
+    let e = solve_care_dyn(a.as_ref(), s.as_ref(), good_q.as_ref(), &o);
+    assert!(
+        matches!(
+            e,
+            Err(DynRiccatiError::ImaginaryAxisEigenvalue { .. }
+                | DynRiccatiError::WrongStableCount { .. }
+                | DynRiccatiError::X1Singular { .. }
+                | DynRiccatiError::NotStabilising { .. })
+        ),
+        "{e:?}"
+    );
+    // Uncontrollable and unobservable mode on the axis (A = 0 in that mode, Q = 0 there).
+    let a = mat![[0.0, 0.0], [0.0, -1.0]];
+    let q = mat![[0.0, 0.0], [0.0, 1.0]];
+    let e = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &o);
+    assert!(e.is_err(), "{e:?}");
+
+    // Helpers.
+    let e = lqr_quadratic_dyn(mat![[1.0], [0.0]].as_ref(), mat![[-1.0]].as_ref());
+    assert!(matches!(e, Err(DynRiccatiError::NotPositiveDefinite { .. })), "{e:?}");
+    let e = lqr_quadratic_dyn(mat![[1.0], [0.0]].as_ref(), mat![[1.0, 0.0]].as_ref());
+    assert!(matches!(e, Err(DynRiccatiError::NotSquare { .. })), "{e:?}");
+    let e = lqr_quadratic_dyn(mat![[1.0], [0.0]].as_ref(), mat![[f64::NAN]].as_ref());
+    assert!(matches!(e, Err(DynRiccatiError::NonFinite { .. })), "{e:?}");
+    let e = hinf_quadratic_dyn(mat![[1.0], [0.0]].as_ref(), 0.0, 1.0, mat![[1.0]].as_ref());
+    assert!(matches!(
+        e,
+        Err(DynRiccatiError::ShapeMismatch { .. } | DynRiccatiError::InvalidParameter)
+    ));
+    let e = hinf_quadratic_dyn(
+        mat![[1.0], [0.0]].as_ref(),
+        0.1,
+        f64::NAN,
+        Mat::<f64>::identity(2, 2).as_ref(),
+    );
+    assert!(matches!(e, Err(DynRiccatiError::InvalidParameter)), "{e:?}");
+}
+
+/// The IMM scaled design of docs/model.md section 6.
+fn imm_problem(rho: f64) -> (Mat<f64>, Mat<f64>, Mat<f64>, Mat<f64>) {
+    let a = mat![
+        [-200.0, 0.0, 0.0, 0.0],
+        [28.35, -0.158, 0.0, -24.46],
+        [0.0, 0.0, 0.0, 1.0],
+        [0.0, 3100.0, 0.0, -60.0],
+    ];
+    let b = mat![[333.3], [0.0], [0.0], [0.0]];
+    let q = Mat::from_fn(4, 4, |i, j| if i == j { [0.01, 0.1, 1.0, 100.0][i] } else { 0.0 });
+    let s =
+        hinf_quadratic_dyn(b.as_ref(), 0.1, rho, Mat::<f64>::identity(4, 4).as_ref()).expect("S");
+    (a, b, s, q)
+}
+
+/// Pole tolerance: the documented poles are given to three significant digits.
+const POLE_RTOL: f64 = 5e-3;
+/// The slow pole is documented as "-0.1"; the computed value is -0.133 (one significant digit).
+const SLOW_POLE_ABS_TOL: f64 = 0.05;
+
+#[test]
+fn imm_design_closed_loop_poles() {
+    let (a, b, s, q) = imm_problem(15.0);
+    let sol = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default())
+        .expect("IMM design solves");
+    let d = &sol.diagnostics;
+    println!(
+        "IMM rho=15: rel residual {:.1e}, min eig X {:.3e}, max Re eig(A - S X) {:.3e}",
+        d.rel_residual, d.min_eig_x, d.max_closed_loop_real
+    );
+    assert!(d.rel_residual < 1e-13);
+    assert!(d.min_eig_x > 0.0);
+    // Control law u = -K E with K = (1/r) B^T X (r = 0.1): poles of A - B K.
+    let k = (1.0 / 0.1) * (b.transpose() * &sol.x);
+    let acl = &a - &b * &k;
+    let mut ev = acl.eigenvalues().expect("eig");
+    ev.sort_by(|x, y| x.re.total_cmp(&y.re).then(x.im.total_cmp(&y.im)));
+    println!("IMM poles {ev:?}, K = {k:?}");
+    let close = |z: faer::c64, re: f64, im: f64| {
+        ((z.re - re).powi(2) + (z.im - im).powi(2)).sqrt() <= POLE_RTOL * (re * re + im * im).sqrt()
+    };
+    assert!(close(ev[0], -747.0, 0.0), "{:?}", ev[0]);
+    assert!(close(ev[1], -232.0, -913.0), "{:?}", ev[1]);
+    assert!(close(ev[2], -232.0, 913.0), "{:?}", ev[2]);
+    assert!((ev[3].re + 0.1).abs() < SLOW_POLE_ABS_TOL && ev[3].im == 0.0, "{:?}", ev[3]);
+}
+
+#[test]
+fn imm_hinf_below_critical_rho_is_refused() {
+    // rho* = 10.0 (docs/model.md section 6).
+    for rho in [9.9, 9.0, 5.0, 1.0, 0.1] {
+        let (a, _, s, q) = imm_problem(rho);
+        let e = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default());
+        assert!(e.is_err(), "rho = {rho}: {:?}", e.map(|s| s.diagnostics));
+        println!("rho = {rho}: {}", e.err().map(|e| e.to_string()).unwrap_or_default());
+    }
+    // Just above the critical value a solution still exists.
+    let (a, _, s, q) = imm_problem(10.5);
+    assert!(solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default()).is_ok());
+}
+
+/// Above `KRON_MAX_N` the refinement's Lyapunov equation is solved by diagonalisation: a
+/// deterministic, well-conditioned n = 70 problem (stable diagonally dominant A, two inputs)
+/// must still be solved with a round-off-level residual (bound 1e-13).
+#[test]
+fn large_n_uses_diagonalising_lyapunov() {
+    let n = imm_sim::riccati_dyn::KRON_MAX_N + 6;
+    let mut state = 0x2545_f491_4f6c_dd1d_u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1_u64 << 53) as f64 * 2.0 - 1.0
+    };
+    // Diagonal in [-2, -1], off-diagonal noise 0.05: well conditioned (with diagonal entries
+    // near zero, ||X|| reached 4e5 and scipy's own relative residual was 7e-11).
+    let a = Mat::from_fn(n, n, |i, j| if i == j { -1.5 + 0.5 * next() } else { 0.05 * next() });
+    let b = Mat::from_fn(n, 2, |_, _| next());
+    let s = lqr_quadratic_dyn(b.as_ref(), Mat::<f64>::identity(2, 2).as_ref()).expect("S");
+    let q = Mat::<f64>::identity(n, n);
+    let sol =
+        solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default()).expect("solves");
+    println!(
+        "n = {n}: rel residual {:.1e} (unrefined {:.1e}), steps {}",
+        sol.diagnostics.rel_residual,
+        sol.diagnostics.rel_residual_unrefined,
+        sol.diagnostics.refinement_steps
+    );
+    assert!(sol.diagnostics.rel_residual < 1e-13);
+    assert!(sol.diagnostics.max_closed_loop_real < 0.0);
+}

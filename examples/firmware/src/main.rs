@@ -1,0 +1,402 @@
+//! imm-control drive firmware for a Cortex-M4F (`thumbv7em-none-eabihf`), run under QEMU
+//! `mps2-an386` with semihosting and `-icount shift=0`.
+//!
+//! It runs vd1 entirely on the target in f32: the plant (`ImmServo<f32>`) by RK4 at 0.1 ms, a
+//! controller every 0.5 ms, once per [`Policy`]. Per policy it prints the velocity RMSE, the
+//! saturation and controller-failure counts and the instructions per controller tick (the
+//! update alone), then the cost of one RK4 plant step, one `flat_reference`, one Jacobian, the
+//! whole-run peak stack, and one `RESULT` line per policy.
+//!
+//! Cost: under `-icount shift=0` QEMU advances virtual time 1 ns per guest instruction and the
+//! SysTick input clock is 25 MHz, so one SysTick tick is exactly 40 instructions. Every measured
+//! call is bracketed by two SysTick reads; the averages over thousands of calls (the ticks and
+//! RK4 steps of the run itself, i.e. representative states) are exact to about one instruction,
+//! and the cost of an empty measurement is subtracted.
+//!
+//! Exit status (semihosting `SYS_EXIT_EXTENDED`): 0, or a bitmask of failed internal sanity
+//! checks (see [`CHECK_NONFINITE`] ...). The comparison with the host f64 run is made by
+//! `scripts/firmware.sh`, which has both outputs.
+#![no_std]
+#![no_main]
+// NaN-aware guards are written `!(x <= limit)` on purpose (as in the workspace lints).
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+mod scenario;
+#[cfg(feature = "tracker")]
+mod tracker;
+
+use core::hint::black_box;
+use cortex_m::peripheral::{SYST, syst::SystClkSource};
+use cortex_m_rt::entry;
+use cortex_m_semihosting::hprintln;
+use imm_core::{ImmParams, ImmServo, reference};
+use nalgebra::SVector;
+use scenario::{FrozenGain, Meter, RunStats, SLOTS, Slot, TickController};
+
+// ---------------------------------------------------------------------------------------------
+// Policies
+// ---------------------------------------------------------------------------------------------
+
+/// The controller policies the firmware runs, in order.
+///
+/// The real controller (`imm_core::RobustTracker`, gain policies every_tick and warm) is
+/// plugged in behind the cargo feature `tracker` (off by default while `imm_core::control` is
+/// being written): `cargo build --release --features tracker`. To make it the default, add
+/// `default = ["tracker"]` to Cargo.toml and the same policies to `POLICIES` of
+/// `examples/firmware_reference.rs` (the host reference). See the `PLUG IN` comments.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Policy {
+    /// Stand-in: constant SI gain of model.md section 6 (see `scenario::FROZEN_GAIN_SI`).
+    FrozenGain,
+    /// `RobustTracker`, `GainPolicy::EveryTick`: Riccati re-solve every tick (the paper).
+    #[cfg(feature = "tracker")]
+    EveryTick,
+    /// `RobustTracker`, `GainPolicy::Warm`: Newton-Kleinman refinement of the last solution.
+    #[cfg(feature = "tracker")]
+    Warm,
+}
+
+impl Policy {
+    fn name(self) -> &'static str {
+        match self {
+            Policy::FrozenGain => "frozen_gain",
+            #[cfg(feature = "tracker")]
+            Policy::EveryTick => "every_tick",
+            #[cfg(feature = "tracker")]
+            Policy::Warm => "warm",
+        }
+    }
+}
+
+/// Run in this order.
+#[cfg(feature = "tracker")]
+const POLICIES: &[Policy] = &[Policy::FrozenGain, Policy::EveryTick, Policy::Warm];
+/// Run in this order (PLUG IN: the `tracker` feature adds every_tick and warm).
+#[cfg(not(feature = "tracker"))]
+const POLICIES: &[Policy] = &[Policy::FrozenGain];
+
+/// PLUG IN: the real controller with the paper's default design and gain `policy`
+/// (the adapter to the closed loop is in `src/tracker.rs`).
+#[cfg(feature = "tracker")]
+fn tracker(plant: &ImmServo<f32>, policy: imm_core::GainPolicy) -> imm_core::RobustTracker<f32> {
+    match tracker::tracker(plant, policy) {
+        Ok(c) => c,
+        Err(_) => {
+            hprintln!("RobustTracker::new failed (design rejected)");
+            exit_with(CHECK_SETUP)
+        }
+    }
+}
+
+/// One closed-loop run of `policy`.
+fn run_policy(
+    policy: Policy,
+    plant: &ImmServo<f32>,
+    profile: &imm_core::VelocityProfile<f32>,
+    meter: &mut SysTickMeter,
+) -> RunStats<f32> {
+    match policy {
+        Policy::FrozenGain => {
+            let mut c = FrozenGain::baseline(plant);
+            run_with(plant, profile, &mut c, meter)
+        }
+        #[cfg(feature = "tracker")]
+        Policy::EveryTick => {
+            let mut c = tracker(plant, imm_core::GainPolicy::EveryTick);
+            run_with(plant, profile, &mut c, meter)
+        }
+        #[cfg(feature = "tracker")]
+        Policy::Warm => {
+            let mut c = tracker(plant, imm_core::GainPolicy::Warm);
+            run_with(plant, profile, &mut c, meter)
+        }
+    }
+}
+
+#[inline(never)]
+fn run_with<C: TickController<f32>>(
+    plant: &ImmServo<f32>,
+    profile: &imm_core::VelocityProfile<f32>,
+    ctrl: &mut C,
+    meter: &mut SysTickMeter,
+) -> RunStats<f32> {
+    scenario::run(plant, profile, ctrl, meter)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Instruction counting with SysTick under -icount
+// ---------------------------------------------------------------------------------------------
+
+/// SysTick input clock of mps2-an386.
+const SYSCLK_HZ: u64 = 25_000_000;
+/// Guest instructions per SysTick tick under `-icount shift=0` (1 ns per instruction).
+const INSN_PER_SYSTICK: u64 = 1_000_000_000 / SYSCLK_HZ;
+
+/// SysTick ticks between two reads of the 24-bit down counter.
+#[inline(always)]
+fn elapsed(t0: u32, t1: u32) -> u32 {
+    t0.wrapping_sub(t1) & 0x00FF_FFFF
+}
+
+/// Sums SysTick ticks and calls per [`Slot`].
+struct SysTickMeter {
+    ticks: [u64; SLOTS],
+    calls: [u32; SLOTS],
+}
+
+impl SysTickMeter {
+    fn new() -> Self {
+        Self { ticks: [0; SLOTS], calls: [0; SLOTS] }
+    }
+    /// Average instructions per call of `slot`, minus the empty-measurement overhead `ovh`
+    /// (in instructions times 1000, to keep the fraction of the average).
+    fn milli_insn_per_call(&self, slot: Slot, ovh_milli: u64) -> u64 {
+        let i = slot as usize;
+        if self.calls[i] == 0 {
+            return 0;
+        }
+        (self.ticks[i] * INSN_PER_SYSTICK * 1000 / self.calls[i] as u64).saturating_sub(ovh_milli)
+    }
+}
+
+impl Meter for SysTickMeter {
+    const ACTIVE: bool = true;
+    #[inline(always)]
+    fn measure<R>(&mut self, slot: Slot, f: impl FnOnce() -> R) -> R {
+        // Order: volatile read, black_box'ed inputs (inside f), f, black_box(result), volatile
+        // read. black_box is an opaque side effect, so nothing of f moves outside the reads.
+        let t0 = SYST::get_current();
+        let r = black_box(f());
+        let t1 = SYST::get_current();
+        let i = slot as usize;
+        self.ticks[i] += elapsed(t0, t1) as u64;
+        self.calls[i] += 1;
+        r
+    }
+}
+
+/// Average cost of an empty measurement (two SysTick reads, a black_box'ed state in and out),
+/// in instructions x 1000, over 4096 calls.
+#[inline(never)]
+fn measurement_overhead_milli() -> u64 {
+    let x = SVector::<f32, 4>::new(100.0, 3.0e6, 0.05, 0.1);
+    let mut sum = 0u64;
+    const N: u32 = 4096;
+    for _ in 0..N {
+        let t0 = SYST::get_current();
+        let r = black_box(black_box(x));
+        let t1 = SYST::get_current();
+        black_box(r);
+        sum += elapsed(t0, t1) as u64;
+    }
+    sum * INSN_PER_SYSTICK * 1000 / N as u64
+}
+
+/// Average cost of one f32 square root as nalgebra/imm-core compute it (`RealField::sqrt`,
+/// i.e. `libm::sqrtf`), in instructions x 1000 including the measurement, over 1024 calls.
+#[inline(never)]
+fn sqrt_cost_milli() -> u64 {
+    let mut sum = 0u64;
+    const N: u32 = 1024;
+    for i in 0..N {
+        let v = 1.0e3f32 + i as f32 * 37.0;
+        let t0 = SYST::get_current();
+        let r = black_box(nalgebra::ComplexField::sqrt(black_box(v)));
+        let t1 = SYST::get_current();
+        black_box(r);
+        sum += elapsed(t0, t1) as u64;
+    }
+    sum * INSN_PER_SYSTICK * 1000 / N as u64
+}
+
+// ---------------------------------------------------------------------------------------------
+// Exit, panic, stack
+// ---------------------------------------------------------------------------------------------
+
+/// A state, reference or command was not finite.
+const CHECK_NONFINITE: u32 = 1 << 0;
+/// Velocity RMSE not finite or above [`RMSE_V_SANE`]: the loop diverged.
+const CHECK_RMSE: u32 = 1 << 1;
+/// End position more than [`END_POS_SANE`] from the reference.
+const CHECK_END_POSITION: u32 = 1 << 2;
+/// The controller reported failures.
+const CHECK_CONTROLLER_FAIL: u32 = 1 << 3;
+/// Plant or controller setup failed.
+const CHECK_SETUP: u32 = 1 << 4;
+
+/// A velocity RMSE above 5 mm/s (5 % of the 100 mm/s plateau of vd1; the frozen-gain run
+/// measures about 100x less) means the loop diverged, not a precision effect.
+const RMSE_V_SANE: f32 = 5e-3;
+/// 1 mm of the 75.2 mm stroke.
+const END_POS_SANE: f32 = 1e-3;
+
+fn exit_with(code: u32) -> ! {
+    // SYS_EXIT_EXTENDED (0x20): [ADP_Stopped_ApplicationExit, status]; QEMU exits with status.
+    let block: [usize; 2] = [0x20026, code as usize];
+    // SAFETY: semihosting call with a valid parameter block; QEMU terminates here.
+    unsafe { cortex_m_semihosting::syscall(0x20, &block) };
+    loop {
+        cortex_m::asm::bkpt();
+    }
+}
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo) -> ! {
+    hprintln!("PANIC: {}", info);
+    exit_with(101)
+}
+
+/// Whole-run peak stack: cortex-m-rt (feature `paint-stack`) fills `_stack_end .. _stack_start`
+/// with 0xCCCC_CCCC at reset; the lowest overwritten word marks the peak. Returns
+/// (peak bytes, reserved bytes).
+fn peak_stack() -> (usize, usize) {
+    unsafe extern "C" {
+        static _stack_start: u32;
+        static _stack_end: u32;
+    }
+    let (top, bottom) = (&raw const _stack_start as usize, &raw const _stack_end as usize);
+    let mut p = (bottom + 3) & !3;
+    // SAFETY: every word between _stack_end and _stack_start is RAM reserved for the stack.
+    while p < top && unsafe { core::ptr::read_volatile(p as *const u32) } == 0xCCCC_CCCC {
+        p += 4;
+    }
+    (top - p, top - bottom)
+}
+
+/// `m/1000` with three decimals.
+struct Milli(u64);
+impl core::fmt::Display for Milli {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{}.{:03}", self.0 / 1000, self.0 % 1000)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+
+#[entry]
+fn main() -> ! {
+    let Some(mut cp) = cortex_m::Peripherals::take() else { exit_with(CHECK_SETUP) };
+    cp.SYST.set_clock_source(SystClkSource::Core);
+    cp.SYST.set_reload(0x00FF_FFFF);
+    cp.SYST.clear_current();
+    cp.SYST.enable_counter(); // no interrupt: free-running 24-bit down counter
+
+    hprintln!("imm-firmware: vd1 closed loop in f32 on thumbv7em-none-eabihf (mps2-an386)");
+    hprintln!(
+        "scenario: RK4 h = {} s, controller period {} s ({} substeps), {} ticks",
+        scenario::H,
+        scenario::TS,
+        scenario::SUBSTEPS,
+        scenario::TICKS
+    );
+
+    // black_box: the parameters and the profile are data read from RAM in the measured code,
+    // as in a drive whose parameters are configured at run time, not constants folded into it.
+    let plant = match ImmServo::new(black_box(ImmParams::<f32>::default())) {
+        Ok(p) => black_box(p),
+        Err(_) => exit_with(CHECK_SETUP),
+    };
+    let profile = black_box(reference::vd1::<f32>());
+    let ovh = measurement_overhead_milli();
+    hprintln!(
+        "[meas] empty measurement: {} insn (subtracted below); {} insn per SysTick tick",
+        Milli(ovh),
+        INSN_PER_SYSTICK
+    );
+
+    let mut fail = 0u32;
+    let mut results: [Option<(Policy, RunStats<f32>, u64)>; 4] = [None; 4];
+    for (i, &policy) in POLICIES.iter().enumerate() {
+        let mut meter = SysTickMeter::new();
+        let s = run_policy(policy, &plant, &profile, &mut meter);
+        let ctrl = meter.milli_insn_per_call(Slot::Controller, ovh);
+        hprintln!("policy {}:", policy.name());
+        hprintln!(
+            "  velocity RMSE {:.6e} m/s (max |e_v| {:.3e} m/s), position RMSE {:.3e} m, pressure RMSE {:.3e} Pa",
+            s.rmse_v,
+            s.max_ev,
+            s.rmse_y,
+            s.rmse_p
+        );
+        hprintln!(
+            "  ticks {}, saturated {}, controller failures {}, non-finite {}",
+            s.ticks,
+            s.sat,
+            s.fail,
+            s.nonfinite
+        );
+        hprintln!(
+            "  end: y = {:.6} m (ref {:.6}), v = {:.3e} m/s (ref {:.3e})",
+            s.x_end[2],
+            s.xd_end[2],
+            s.x_end[3],
+            s.xd_end[3]
+        );
+        hprintln!(
+            "  [meas] controller update: {} insn/tick ({} calls)",
+            Milli(ctrl),
+            meter.calls[Slot::Controller as usize]
+        );
+        if i == 0 {
+            // Policy-independent costs, measured on the first run's own states.
+            for (slot, what) in [
+                (Slot::Rk4, "RK4 plant step (4 rhs evaluations)"),
+                (Slot::Sample, "vd1 sample (y .. y'''')"),
+                (Slot::FlatRef, "flat_reference (x_d, dx_d, u_d)"),
+                (Slot::Jacobian, "Jacobian, analytic (ImmServo::jacobian)"),
+                (Slot::AutoJacobian, "Jacobian, dual numbers (auto_jacobian)"),
+            ] {
+                hprintln!(
+                    "[meas] {:<42} {:>10} insn/call ({} calls)",
+                    what,
+                    Milli(meter.milli_insn_per_call(slot, ovh)),
+                    meter.calls[slot as usize]
+                );
+            }
+            hprintln!(
+                "[meas] {:<42} {:>10} insn/call (1024 calls)",
+                "f32 sqrt (RealField::sqrt = libm::sqrtf)",
+                Milli(sqrt_cost_milli().saturating_sub(ovh))
+            );
+        }
+        fail |= check(&s);
+        if let Some(slot) = results.get_mut(i) {
+            *slot = Some((policy, s, ctrl));
+        }
+    }
+
+    let (peak, reserved) = peak_stack();
+    hprintln!("[stack] whole-run peak {} bytes of {} reserved (paint-stack)", peak, reserved);
+    for (policy, s, ctrl) in results.iter().flatten() {
+        hprintln!(
+            "RESULT policy={} rmse_v={:.6e} ticks={} insn_per_tick={} sat={} are_fail={}",
+            policy.name(),
+            s.rmse_v,
+            s.ticks,
+            (ctrl + 500) / 1000,
+            s.sat,
+            s.fail
+        );
+    }
+    hprintln!("STACK peak_bytes={}", peak);
+    hprintln!("imm-firmware: done, check mask = {:#x}", fail);
+    exit_with(fail)
+}
+
+/// Internal sanity checks of one run (the host comparison is the script's).
+fn check(s: &RunStats<f32>) -> u32 {
+    let mut m = 0;
+    if s.nonfinite > 0 {
+        m |= CHECK_NONFINITE;
+    }
+    if !(s.rmse_v <= RMSE_V_SANE) {
+        m |= CHECK_RMSE;
+    }
+    if !((s.x_end[2] - s.xd_end[2]).abs() <= END_POS_SANE) {
+        m |= CHECK_END_POSITION;
+    }
+    if s.fail > 0 {
+        m |= CHECK_CONTROLLER_FAIL;
+    }
+    m
+}

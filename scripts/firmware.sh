@@ -1,0 +1,191 @@
+#!/usr/bin/env bash
+# Drive firmware (issue 7): builds examples/firmware for thumbv7em-none-eabihf, runs it under
+# QEMU mps2-an386 with -icount shift=0, reports flash and RAM, compares its velocity RMSE with
+# the host f64 run of the same scenario (examples/firmware_reference.rs) and checks the budgets.
+# Installs what it needs. Exits non-zero on any failure. Full report: target/firmware-report.txt
+#
+# Environment: QEMU_TIMEOUT (s, default 120), HOST_PROFILE (cargo profile of the host reference,
+# default dev), FW_FEATURES (cargo features of the firmware, e.g. "tracker" for the real
+# controller's every_tick and warm policies), TOL_REL, TOL_ABS, TOL_F32 (below).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$(pwd)
+FW=$ROOT/examples/firmware
+ELF=$FW/target/thumbv7em-none-eabihf/release/imm-firmware
+REPORT=$ROOT/target/firmware-report.txt
+QEMU_TIMEOUT=${QEMU_TIMEOUT:-120}
+HOST_PROFILE=${HOST_PROFILE:-dev}
+FW_FEATURES=${FW_FEATURES:-}
+# The host reference needs only imm-core: --no-default-features skips building the simulator.
+
+# Two comparisons of rmse_v per policy (justification: examples/firmware/README.md,
+# "Host comparison"):
+# 1. target f32 vs host f64, |diff| <= TOL_ABS + TOL_REL * host_f64. The f32 run differs from the
+#    f64 one mainly through the simulated plant: the RK4 position update adds ~1e-5 m per step
+#    to y ~ 0.075 m, whose f32 ulp is 7.5e-9 m, so rounding drifts y by ~2e-5 m over 18,200
+#    steps; the gain ratio K3/K4 = 30/174 turns that into ~3e-6 m/s of velocity error. Measured
+#    effect on rmse_v: 2.3e-7 m/s (6.5 %) for the frozen gain. TOL_ABS = 5e-7 m/s covers the
+#    plant's share with a 2x margin, TOL_REL = 5 % the controller's own f32 rounding.
+# 2. target f32 vs host f32, relative TOL_F32 = 1e-4: same IEEE-754 operations in the same order
+#    (no fast-math, no FMA contraction), so the runs agree to the printed digits (measured:
+#    identical); this is the tight check that the port (gain, timing, reference, start) is right.
+TOL_REL=${TOL_REL:-0.05}
+TOL_ABS=${TOL_ABS:-5e-7}
+TOL_F32=${TOL_F32:-1e-4}
+# Budgets of issue 7.
+BUDGET_EVERY_TICK=120000  # instructions per controller tick, every-tick Riccati re-solve
+BUDGET_WARM=25000         # warm policy; the frozen-gain baseline is held to the same budget
+BUDGET_FLASH=$((96 * 1024))
+BUDGET_STACK=$((16 * 1024))
+
+kib() { awk -v b="$1" 'BEGIN { printf "%.1f", b / 1024 }'; }
+step() { printf '\n==> %s\n' "$*"; }
+FAILS=()
+fail() { FAILS+=("$*"); printf 'FAIL: %s\n' "$*"; }
+
+step "toolchain"
+rustup target add thumbv7em-none-eabihf
+if ! command -v qemu-system-arm >/dev/null || ! command -v arm-none-eabi-size >/dev/null; then
+    SUDO=""
+    if [ "$(id -u)" != 0 ] && command -v sudo >/dev/null; then SUDO=sudo; fi
+    $SUDO apt-get update
+    $SUDO apt-get install -y qemu-system-arm binutils-arm-none-eabi
+fi
+qemu-system-arm --version | head -n 1
+
+step "build firmware (release: opt-level 3, fat LTO, 1 codegen unit, panic = abort)"
+(cd "$FW" && cargo build --release ${FW_FEATURES:+--features "$FW_FEATURES"})
+
+step "run under QEMU (timeout ${QEMU_TIMEOUT} s)"
+mkdir -p "$(dirname "$REPORT")"
+FW_OUT=$(mktemp)
+trap 'rm -f "$FW_OUT"' EXIT
+set +e
+timeout "$QEMU_TIMEOUT" qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -nographic \
+    -semihosting-config enable=on,target=native -icount shift=0,align=off,sleep=off \
+    -kernel "$ELF" </dev/null >"$FW_OUT" 2>&1
+FW_RC=$?
+set -e
+cat "$FW_OUT"
+if [ "$FW_RC" = 124 ]; then
+    fail "firmware timed out after ${QEMU_TIMEOUT} s"
+elif [ "$FW_RC" != 0 ]; then
+    fail "firmware exit status $FW_RC (internal check mask, see src/main.rs CHECK_*; 101 = panic)"
+fi
+
+step "size (arm-none-eabi-size -A)"
+SIZES=$(arm-none-eabi-size -A "$ELF")
+sec() { awk -v s="$1" '$1==s {print $2; f=1} END {if (!f) print 0}' <<<"$SIZES"; }
+TEXT=$(sec .text); RODATA=$(sec .rodata); DATA=$(sec .data); BSS=$(sec .bss)
+UNINIT=$(sec .uninit); VT=$(sec .vector_table)
+PEAK=$(awk -F'peak_bytes=' '/^STACK /{print $2}' "$FW_OUT")
+PEAK=${PEAK:-0}
+FLASH=$((TEXT + RODATA + DATA))
+# Flash of the controller and plant code alone (the budget of issue 7), by symbol: LTO inlines
+# the plant, the reference and the controller into the closed loop `run_with`, so that function
+# is counted whole (it also holds the few SysTick reads of the measurement).
+read -r CTRL_PLANT FMT_BYTES REST_BYTES <<<"$(arm-none-eabi-nm -S -C "$ELF" | awk '
+    function hex(s,   i, v) { v = 0; s = tolower(s)
+        for (i = 1; i <= length(s); i++) v = v * 16 + index("0123456789abcdef", substr(s, i, 1)) - 1
+        return v }
+    NF >= 4 && $3 ~ /^[tTrRdD]$/ {
+        n = $0; sub(/^[^ ]+ [^ ]+ [^ ]+ /, "", n); z = hex($2)
+        if (n ~ /^<?(imm_core|nalgebra|simba|num_traits|libm|compiler_builtins)/ ||
+            n ~ /^imm_firmware::(run_with|tracker)/ || n ~ /^__aeabi_/) cp += z
+        else if (n ~ /fmt|flt2dec|bignum|semihosting|hprint|Formatter|panic|hio/) fm += z
+        else ot += z }
+    END { print cp + 0, fm + 0, ot + 0 }')"
+RAM=$((DATA + BSS + UNINIT + PEAK))
+SIZE_REPORT=$(
+    printf '%s\n' "$SIZES" | awk 'NR<=2 || $1 ~ /^\.(vector_table|text|rodata|data|bss|uninit)$/'
+    printf 'flash = .text + .rodata + .data = %d + %d + %d = %d bytes (%s KiB; + .vector_table %d)\n' \
+        "$TEXT" "$RODATA" "$DATA" "$FLASH" "$(kib "$FLASH")" "$VT"
+    printf 'RAM   = .data + .bss + .uninit + peak stack = %d + %d + %d + %d = %d bytes (%s KiB)\n' \
+        "$DATA" "$BSS" "$UNINIT" "$PEAK" "$RAM" "$(kib "$RAM")"
+    D_SYMS=$(arm-none-eabi-nm "$ELF" | awk '$3 ~ /^__aeabi_(d|[a-z0-9]*2d|d2)/ || $3 ~ /^__(add|sub|mul|div)df3$/ {print $3}' | sort -u | tr '\n' ' ')
+    printf 'f64 soft-float symbols linked: %s\n' "${D_SYMS:-none}"
+    printf 'controller + plant code (symbols of imm_core, nalgebra, simba, num_traits, libm, the\n'
+    printf '  closed loop run_with/tracker, compiler builtins): %d bytes (%s KiB); core::fmt and\n' \
+        "$CTRL_PLANT" "$(kib "$CTRL_PLANT")"
+    printf '  semihosting printing: %d bytes; rest (main, cortex-m-rt, vectors): %d bytes\n' "$FMT_BYTES" "$REST_BYTES"
+)
+printf '%s\n' "$SIZE_REPORT"
+
+step "host reference (cargo run --profile $HOST_PROFILE --no-default-features --example firmware_reference)"
+HOST_OUT=$(cargo run --quiet --profile "$HOST_PROFILE" --no-default-features --example firmware_reference)
+printf '%s\n' "$HOST_OUT"
+
+step "checks"
+kv() { sed -n "s/.* $1=\([^ ]*\).*/\1/p" <<<"$2"; }
+SUMMARY=()
+NRES=0
+while IFS= read -r line; do
+    [ -n "$line" ] || continue
+    NRES=$((NRES + 1))
+    pol=$(kv policy " $line"); rmse=$(kv rmse_v "$line"); insn=$(kv insn_per_tick "$line")
+    sat=$(kv sat "$line"); af=$(kv are_fail "$line")
+    host_line=$(grep "^HOST policy=$pol precision=f64 " <<<"$HOST_OUT" || true)
+    host=$(kv rmse_v "$host_line")
+    host32=$(kv rmse_v "$(grep "^HOST policy=$pol precision=f32 " <<<"$HOST_OUT" || true)")
+    diff=nan; tol=nan
+    if [ -z "$host" ]; then
+        fail "$pol: no host f64 reference line (add the policy to examples/firmware_reference.rs)"
+    else
+        read -r ok diff tol <<<"$(awk -v a="$rmse" -v b="$host" -v r="$TOL_REL" -v t="$TOL_ABS" \
+            'BEGIN { d = a - b; if (d < 0) d = -d; tol = r * b + t; printf "%d %.3g %.3g\n", (d <= tol), d, tol }')"
+        [ "$ok" = 1 ] || fail "$pol: rmse_v target $rmse vs host f64 $host differs by $diff > $tol"
+    fi
+    if [ -z "$host32" ]; then
+        fail "$pol: no host f32 reference line"
+    else
+        awk -v a="$rmse" -v b="$host32" -v r="$TOL_F32" \
+            'BEGIN { d = a - b; if (d < 0) d = -d; exit !(d <= r * b) }' ||
+            fail "$pol: rmse_v target $rmse vs host f32 $host32 differs by more than $TOL_F32 relative"
+    fi
+    case "$pol" in
+        every_tick) budget=$BUDGET_EVERY_TICK ;;
+        *) budget=$BUDGET_WARM ;;
+    esac
+    [ "$insn" -le "$budget" ] || fail "$pol: $insn instructions per tick > budget $budget"
+    [ "$af" = 0 ] || echo "note: $pol: $af controller (Riccati) failures"
+    SUMMARY+=("$(printf '%-12s rmse_v target %s  host f64 %s  host f32 %s  |diff| %s <= %s  insn/tick %s (budget %s)  sat %s  are_fail %s' \
+        "$pol" "$rmse" "${host:-?}" "${host32:-?}" "$diff" "$tol" "$insn" "$budget" "$sat" "$af")")
+done < <(grep '^RESULT ' "$FW_OUT" || true)
+[ "$NRES" -gt 0 ] || fail "no RESULT line from the firmware"
+for p in every_tick warm; do
+    grep -q "^RESULT policy=$p " "$FW_OUT" ||
+        SUMMARY+=("$(printf '%-12s not run: firmware built without FW_FEATURES=tracker (imm_core::control in progress)' "$p")")
+done
+[ "$CTRL_PLANT" -le "$BUDGET_FLASH" ] ||
+    fail "controller + plant flash $CTRL_PLANT bytes > $BUDGET_FLASH"
+[ "$PEAK" -gt 0 ] || fail "no peak stack reported"
+[ "$PEAK" -le "$BUDGET_STACK" ] || fail "peak stack $PEAK bytes > $BUDGET_STACK"
+
+{
+    echo "# imm-firmware report ($(date -u +%Y-%m-%dT%H:%M:%SZ)), written by scripts/firmware.sh"
+    echo
+    echo "## firmware output (exit status $FW_RC)"
+    cat "$FW_OUT"
+    echo
+    echo "## size"
+    printf '%s\n' "$SIZE_REPORT"
+    echo
+    echo "## host reference"
+    printf '%s\n' "$HOST_OUT"
+    echo
+    echo "## summary"
+    printf '%s\n' "${SUMMARY[@]}"
+    printf 'flash %d B whole firmware, %d B controller + plant (budget %d)  peak stack %d B (budget %d)  RAM %d B\n' \
+        "$FLASH" "$CTRL_PLANT" "$BUDGET_FLASH" "$PEAK" "$BUDGET_STACK" "$RAM"
+    if [ ${#FAILS[@]} -eq 0 ]; then echo "all firmware checks passed"; else printf 'FAIL: %s\n' "${FAILS[@]}"; fi
+} >"$REPORT"
+
+step "summary (full report: ${REPORT#"$ROOT"/})"
+printf '%s\n' "${SUMMARY[@]}"
+printf 'flash %s KiB whole firmware, %s KiB controller + plant (budget 96 KiB)  peak stack %d B (budget 16 KiB)  RAM %d B\n' \
+    "$(kib "$FLASH")" "$(kib "$CTRL_PLANT")" "$PEAK" "$RAM"
+if [ ${#FAILS[@]} -ne 0 ]; then
+    printf 'FAIL: %s\n' "${FAILS[@]}"
+    exit 1
+fi
+echo "all firmware checks passed"

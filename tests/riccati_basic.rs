@@ -1,0 +1,113 @@
+//! Analytic and structural checks of the Riccati solver (no fixtures needed).
+
+use imm_control::core::riccati::{
+    Options, RiccatiError, hinf_quadratic, lqr_quadratic, refine_care, solve_care,
+};
+use imm_control::core::{ImmParams, ImmServo, StateScaling};
+use nalgebra::{SMatrix, SVector};
+
+fn rel_err<const N: usize>(x: &SMatrix<f64, N, N>, r: &SMatrix<f64, N, N>) -> f64 {
+    (x - r).norm() / r.norm()
+}
+
+/// Scalar CARE `2 a x - s x^2 + q = 0`: `x = (a + sqrt(a^2 + s q)) / s`.
+#[test]
+fn scalar_analytic() {
+    for &(a, s, q) in
+        &[(1.0f64, 1.0f64, 1.0f64), (-3.0, 2.0, 0.5), (0.0, 1.0, 1.0), (5.0, 1e-3, 7.0)]
+    {
+        let x_ref = (a + (a * a + s * q).sqrt()) / s;
+        let sol = solve_care(
+            &SMatrix::<f64, 1, 1>::new(a),
+            &SMatrix::<f64, 1, 1>::new(s),
+            &SMatrix::<f64, 1, 1>::new(q),
+            &Options::default(),
+        )
+        .unwrap();
+        assert!(
+            (sol.x[(0, 0)] - x_ref).abs() <= 1e-13 * x_ref.abs(),
+            "{a} {s} {q}: {} vs {x_ref}",
+            sol.x[(0, 0)]
+        );
+    }
+}
+
+fn imm_scaled() -> (SMatrix<f64, 4, 4>, SMatrix<f64, 4, 1>) {
+    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+    let x = SVector::<f64, 4>::new(51.87, 3.097e6, 0.05, 0.1);
+    let lin = StateScaling::<f64, 4>::imm_default().scale_linearization(&plant.jacobian(&x));
+    (lin.a, lin.b)
+}
+
+/// The default scaled IMM design of model.md section 6: closed-loop poles of the plant under
+/// `u = -(1/r) B^T X x` are -232 +/- 913j, -747, -0.1 (3 digits). (The stable Hamiltonian
+/// eigenvalues are those of `A - S X`, which has `2/r` and the disturbance term: -1082,
+/// -540 +/- 959j, -0.0745.)
+#[test]
+fn imm_default_design_poles() {
+    let (a, b) = imm_scaled();
+    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let s = hinf_quadratic(&b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+    let sol = solve_care(&a, &s, &q, &Options::default()).unwrap();
+    let d = &sol.diagnostics;
+    assert!(d.residual < 1e-13, "residual {}", d.residual);
+    assert!(d.min_eig_x > 0.0);
+    let mut ham: Vec<f64> = d.stable_eigenvalues.iter().map(|c| c.re).collect();
+    ham.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    assert!((ham[0] + 1081.8).abs() < 0.5 && (ham[3] + 0.0745).abs() < 1e-3, "{ham:?}");
+    let acl = a - b * b.transpose() * sol.x / 0.1;
+    let mut re: Vec<f64> = acl.complex_eigenvalues().iter().map(|c| c.re).collect();
+    re.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    assert!((re[0] + 747.0).abs() < 5.0, "{re:?}");
+    assert!((re[1] + 232.0).abs() < 2.0 && (re[2] + 232.0).abs() < 2.0, "{re:?}");
+    assert!((re[3] + 0.13).abs() < 0.01, "{re:?}");
+    // f32 agrees.
+    let sol32 =
+        solve_care(&a.cast::<f32>(), &s.cast::<f32>(), &q.cast::<f32>(), &Options::default())
+            .unwrap();
+    let e = rel_err(&sol32.x.cast::<f64>(), &sol.x);
+    assert!(e < 1e-4, "f32 rel err {e}");
+    // Warm start from the exact solution and from a perturbed one.
+    let w = refine_care(&a, &s, &q, &sol.x, &Options::default()).unwrap();
+    assert!(rel_err(&w.x, &sol.x) < 1e-13);
+    let four = Options { max_refinement_steps: 4, ..Options::default() };
+    let w = refine_care(&a, &s, &q, &(sol.x * 1.01), &four).unwrap();
+    assert!(rel_err(&w.x, &sol.x) < 1e-12, "{}", rel_err(&w.x, &sol.x));
+}
+
+#[test]
+fn rho_below_rho_star_is_an_error() {
+    let (a, b) = imm_scaled();
+    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let s = hinf_quadratic(&b, 0.1, 5.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+    let opts = Options { require_positive_definite: true, ..Options::default() };
+    assert!(solve_care(&a, &s, &q, &opts).is_err());
+}
+
+#[test]
+fn garbage_is_named() {
+    let o = Options::<f64>::default();
+    let z = SMatrix::<f64, 3, 3>::zeros();
+    let i = SMatrix::<f64, 3, 3>::identity();
+    let mut nan = i;
+    nan[(1, 2)] = f64::NAN;
+    assert_eq!(solve_care(&nan, &i, &i, &o).unwrap_err(), RiccatiError::NonFinite);
+    assert_eq!(solve_care(&z, &z, &z, &o).unwrap_err(), RiccatiError::ImaginaryAxisEigenvalues);
+    let mut ns = i;
+    ns[(0, 1)] = 1.0;
+    assert_eq!(solve_care(&i, &ns, &i, &o).unwrap_err(), RiccatiError::SNotSymmetric);
+    assert_eq!(solve_care(&i, &i, &ns, &o).unwrap_err(), RiccatiError::QNotSymmetric);
+    assert!(
+        lqr_quadratic(&SMatrix::<f64, 3, 1>::zeros(), &SMatrix::<f64, 1, 1>::new(-1.0)).is_err()
+    );
+    assert_eq!(
+        solve_care(
+            &SMatrix::<f64, 9, 9>::identity(),
+            &SMatrix::identity(),
+            &SMatrix::identity(),
+            &o
+        )
+        .unwrap_err(),
+        RiccatiError::UnsupportedDimension
+    );
+}

@@ -1,0 +1,164 @@
+//! Property tests: random and garbage inputs give either a named error or a verified `X`,
+//! never a panic, in `f64` and `f32`.
+
+use imm_control::core::riccati::{
+    Options, RiccatiError, hinf_quadratic, lqr_quadratic, refine_care, solve_care,
+};
+use nalgebra::SMatrix;
+use proptest::prelude::*;
+
+/// Independent verification of a returned X (in f64): residual and closed-loop stability.
+fn verify<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    x: &SMatrix<f64, N, N>,
+    tol: f64,
+) {
+    let r = a.transpose() * x + x * a - x * s * x + q;
+    let den = q.norm() + 2.0 * (a.transpose() * x).norm() + (x * s * x).norm();
+    assert!(r.norm() <= tol * den.max(f64::MIN_POSITIVE), "residual {}", r.norm() / den);
+    assert!((x - x.transpose()).norm() <= 1e-12 * x.norm());
+    // nalgebra's eigenvalues need a concrete size: pad A - S X to 8 x 8 with -I.
+    let ac = a - s * x;
+    let pad = SMatrix::<f64, 8, 8>::from_fn(|i, j| {
+        if i < N && j < N {
+            ac[(i, j)]
+        } else if i == j {
+            -1.0
+        } else {
+            0.0
+        }
+    });
+    let ev = pad.complex_eigenvalues();
+    assert!(ev.iter().all(|e| e.re < 0.0), "closed loop not Hurwitz: {ev:?}");
+}
+
+fn mat<const N: usize>(v: &[f64]) -> SMatrix<f64, N, N> {
+    SMatrix::from_fn(|i, j| v[i * N + j])
+}
+
+fn check<const N: usize, const M: usize>(av: &[f64], bv: &[f64], cv: &[f64], rho: f64) {
+    let a = mat::<N>(av);
+    let b = SMatrix::<f64, N, M>::from_fn(|i, j| bv[i * M + j]);
+    let c = mat::<N>(cv);
+    let q = c.transpose() * c;
+    let o = Options::default();
+    // LQR form.
+    let s = lqr_quadratic(&b, &SMatrix::<f64, M, M>::identity()).unwrap();
+    if let Ok(sol) = solve_care(&a, &s, &q, &o) {
+        verify(&a, &s, &q, &sol.x, 1e-8);
+        assert!(sol.diagnostics.max_re_closed_loop < 0.0);
+        // Warm start from a perturbed solution.
+        if let Ok(w) = refine_care(&a, &s, &q, &(sol.x * 1.01), &o) {
+            verify(&a, &s, &q, &w.x, 1e-8);
+        }
+    }
+    // Indefinite (H-infinity) form.
+    let s = hinf_quadratic(&b, 1.0, rho, &SMatrix::<f64, N, N>::identity()).unwrap();
+    if let Ok(sol) = solve_care(&a, &s, &q, &o) {
+        verify(&a, &s, &q, &sol.x, 1e-8);
+    }
+    // f32: verified in f64 with the f32 tolerance.
+    let (a32, s32, q32) = (a.cast::<f32>(), s.cast::<f32>(), q.cast::<f32>());
+    if let Ok(sol) = solve_care(&a32, &s32, &q32, &Options::default()) {
+        verify(&a32.cast(), &s32.cast(), &q32.cast(), &sol.x.cast(), 1e-3);
+    }
+}
+
+fn garbage<const N: usize>(v: &[f64]) {
+    let a = mat::<N>(v);
+    let s = a * a.transpose();
+    let q = a.transpose() * a;
+    let o = Options::default();
+    for (aa, ss, qq) in [(a, s, q), (a, -s, q), (a, s, -q), (a, a, q), (SMatrix::zeros(), s, q)] {
+        if let Ok(sol) = solve_care(&aa, &ss, &qq, &o) {
+            assert!(
+                sol.diagnostics.residual <= o.residual_tol
+                    && sol.diagnostics.max_re_closed_loop < 0.0
+            );
+        }
+        let _ = refine_care(&aa, &ss, &qq, &a, &o);
+        let _ = refine_care(&aa, &ss, &qq, &s, &o);
+        let (a32, s32, q32) = (aa.cast::<f32>(), ss.cast::<f32>(), qq.cast::<f32>());
+        let _ = solve_care(&a32, &s32, &q32, &Options::default());
+    }
+}
+
+fn scalar() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        8 => -3.0..3.0f64,
+        1 => Just(0.0),
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(-1e300),
+        1 => Just(1e300),
+        1 => Just(1e-300),
+        1 => -1e30..1e30f64,
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_n4_m1(av in prop::collection::vec(-3.0..3.0f64, 16), bv in prop::collection::vec(-2.0..2.0f64, 4),
+                    cv in prop::collection::vec(-1.0..1.0f64, 16), rho in 0.05..20.0f64) {
+        check::<4, 1>(&av, &bv, &cv, rho);
+    }
+
+    #[test]
+    fn random_n2_m1(av in prop::collection::vec(-3.0..3.0f64, 4), bv in prop::collection::vec(-2.0..2.0f64, 2),
+                    cv in prop::collection::vec(-1.0..1.0f64, 4), rho in 0.05..20.0f64) {
+        check::<2, 1>(&av, &bv, &cv, rho);
+    }
+
+    #[test]
+    fn random_n6_m2(av in prop::collection::vec(-3.0..3.0f64, 36), bv in prop::collection::vec(-2.0..2.0f64, 12),
+                    cv in prop::collection::vec(-1.0..1.0f64, 36), rho in 0.05..20.0f64) {
+        check::<6, 2>(&av, &bv, &cv, rho);
+    }
+
+    #[test]
+    fn random_n8_m3(av in prop::collection::vec(-3.0..3.0f64, 64), bv in prop::collection::vec(-2.0..2.0f64, 24),
+                    cv in prop::collection::vec(-1.0..1.0f64, 64), rho in 0.05..20.0f64) {
+        check::<8, 3>(&av, &bv, &cv, rho);
+    }
+
+    #[test]
+    fn garbage_never_panics_n3(v in prop::collection::vec(scalar(), 9)) {
+        garbage::<3>(&v);
+    }
+
+    #[test]
+    fn garbage_never_panics_n8(v in prop::collection::vec(scalar(), 64)) {
+        garbage::<8>(&v);
+    }
+
+    #[test]
+    fn garbage_scalars_never_panic(r in scalar(), rho in scalar(), v in prop::collection::vec(scalar(), 4)) {
+        let b = SMatrix::<f64, 4, 1>::from_fn(|i, _| v[i]);
+        let _ = hinf_quadratic(&b, r, rho, &SMatrix::<f64, 4, 2>::from_fn(|i, j| v[(i + j) % 4]));
+        let _ = lqr_quadratic(&b, &SMatrix::<f64, 1, 1>::new(r));
+    }
+}
+
+/// Non-stabilisable: an unstable mode that B does not reach and Q does not see.
+#[test]
+fn non_stabilisable_is_an_error() {
+    let a = SMatrix::<f64, 2, 2>::new(1.0, 0.0, 0.0, -1.0);
+    let b = SMatrix::<f64, 2, 1>::new(0.0, 1.0);
+    let s = lqr_quadratic(&b, &SMatrix::<f64, 1, 1>::identity()).unwrap();
+    let q = SMatrix::<f64, 2, 2>::new(0.0, 0.0, 0.0, 1.0);
+    let e = solve_care(&a, &s, &q, &Options::default()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            RiccatiError::ImaginaryAxisEigenvalues
+                | RiccatiError::StableCount { .. }
+                | RiccatiError::SingularX1
+                | RiccatiError::NotStabilizing
+        ),
+        "{e:?}"
+    );
+}
