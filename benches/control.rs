@@ -6,7 +6,8 @@
 //! - `tick/warm_f64`: the same with Newton-Kleinman refinement from the previous tick's H;
 //! - `tick/frozen_f64`: the law with the design-point gain (no solve);
 //! - `closed_loop/vd1_every_tick`: the whole vd1 run (1.82 s of machine time, 3641 ticks,
-//!   18,205 RK4 steps) with the every-tick policy; real time / median = speed-up over real time.
+//!   18,205 RK4 steps) with the every-tick policy; real time / median = speed-up over real time;
+//! - `closed_loop/vd1_every_tick_logged`: the same run writing its MCAP log (the overhead).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imm_control::core::control::{Design, GainPolicy, RobustTracker};
@@ -52,7 +53,19 @@ fn closed_loop(c: &mut Criterion) {
     g.bench_function("vd1_every_tick", |b| {
         b.iter(|| black_box(simulate(SimConfig::nominal("vd1", vd1())).unwrap().metrics))
     });
+    // the same run with its MCAP log (zstd, flush every 0.1 s): the logging overhead
+    let scn = imm_control::sim::shipped::shipped("vd1").unwrap().unwrap();
+    let dir = std::env::temp_dir().join(format!("imm-bench-control-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("vd1.mcap");
+    let opts = imm_control::sim::log::LogOptions::default();
+    g.bench_function("vd1_every_tick_logged", |b| {
+        b.iter(|| {
+            black_box(imm_control::sim::run::run_scenario(&scn, Some(&path), &opts).unwrap().0)
+        })
+    });
     g.finish();
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 criterion_group!(benches, ticks, closed_loop);

@@ -25,5 +25,11 @@ RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
 step "no_std core for thumbv7em-none-eabihf (imm-core alone)"
 cargo build -p imm-core --release --target thumbv7em-none-eabihf
 
+step "drive firmware under QEMU (Cortex-M4F, f32): RMSE vs host, instruction and size budgets"
+bash scripts/firmware.sh
+
+step "the paper run (the README's main command)"
+cargo run --release -p imm-sim -- paper --out target/paper
+
 echo
 echo "all checks passed"

@@ -111,3 +111,27 @@ fn garbage_is_named() {
         RiccatiError::UnsupportedDimension
     );
 }
+
+/// A warm start whose closed loop `A - S X0` is not Hurwitz (so its Lyapunov certificate
+/// fails) still returns the stabilising solution, through the cold fallback.
+#[test]
+fn warm_start_from_non_stabilising_x0_falls_back() {
+    // Unstable A (eigenvalues 1 and 2, complex-coupled), LQR form.
+    let a = SMatrix::<f64, 2, 2>::new(1.0, 3.0, -0.5, 2.0);
+    let b = SMatrix::<f64, 2, 1>::new(0.0, 1.0);
+    let s = lqr_quadratic(&b, &SMatrix::<f64, 1, 1>::new(1.0)).unwrap();
+    let q = SMatrix::<f64, 2, 2>::identity();
+    let o = Options::default();
+    let cold = solve_care(&a, &s, &q, &o).unwrap();
+    // X0 = 0 (A itself unstable), X0 = -X (anti-stabilising direction), X0 = X / 100.
+    for x0 in [SMatrix::<f64, 2, 2>::zeros(), -cold.x, cold.x * 0.01] {
+        let w = refine_care(&a, &s, &q, &x0, &o).unwrap();
+        assert!(rel_err(&w.x, &cold.x) < 1e-12, "{}", rel_err(&w.x, &cold.x));
+        assert!(w.diagnostics.max_re_closed_loop < 0.0);
+    }
+    // Marginal X0: A - S X0 with a pair on the imaginary axis.
+    let a = SMatrix::<f64, 2, 2>::new(0.0, 1.0, -1.0, 0.0);
+    let cold = solve_care(&a, &s, &q, &o).unwrap();
+    let w = refine_care(&a, &s, &q, &SMatrix::zeros(), &o).unwrap();
+    assert!(rel_err(&w.x, &cold.x) < 1e-12);
+}

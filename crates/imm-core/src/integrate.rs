@@ -9,6 +9,18 @@ use nalgebra::SVector;
 /// Local error O(h^5), global error O(h^4). For the injection axis the largest stable step is
 /// about 10.7 ms open loop (model.md section 7); the simulator uses 0.1 ms for accuracy.
 /// Non-finite inputs propagate as NaN/Inf; nothing here panics.
+///
+/// ```
+/// use imm_core::plant::{ImmParams, ImmServo};
+/// use imm_core::rk4_step;
+/// use nalgebra::{Vector1, Vector4};
+///
+/// let plant = ImmServo::new(ImmParams::<f64>::default())?;
+/// let x = Vector4::new(0.0, 3.0e6, 0.0, 0.0); // at rest, 3 MPa
+/// let x1 = rk4_step(&plant, &x, &Vector1::new(0.5), 1e-4);
+/// assert!(x1[0] > 0.0); // the motor accelerates
+/// # Ok::<(), imm_core::ParameterError>(())
+/// ```
 #[must_use]
 #[inline]
 pub fn rk4_step<T: Real, P: Plant<T, N, M> + ?Sized, const N: usize, const M: usize>(

@@ -21,6 +21,19 @@ pub struct Linearization<T, const N: usize, const M: usize> {
 /// The result is exact up to the rounding of the right-hand side itself (no truncation error,
 /// no step size), in `f32` as in `f64`. See [`crate::dual`] for why dual numbers and not the
 /// complex step.
+///
+/// ```
+/// use imm_core::plant::{ImmParams, ImmServo};
+/// use imm_core::auto_jacobian;
+/// use nalgebra::{Vector1, Vector4};
+///
+/// let plant = ImmServo::new(ImmParams::<f64>::default())?;
+/// let x = Vector4::new(51.87, 3.097e6, 0.05, 0.1);
+/// let auto = auto_jacobian(&plant, &x, &Vector1::new(0.519));
+/// let analytic = plant.jacobian(&x);
+/// assert!((auto.a - analytic.a).norm() <= 1e-12 * analytic.a.norm());
+/// # Ok::<(), imm_core::ParameterError>(())
+/// ```
 #[must_use]
 pub fn auto_jacobian<T: Real, P: Plant<T, N, M> + ?Sized, const N: usize, const M: usize>(
     plant: &P,

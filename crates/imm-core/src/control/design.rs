@@ -16,8 +16,9 @@ pub enum GainPolicy {
         /// Solve period in ticks (>= 1).
         k: u32,
     },
-    /// Every tick, Newton-Kleinman refinement of the previous tick's solution (warm start);
-    /// converges to the every-tick gain at a fraction of the cost.
+    /// Every tick, one Newton-Kleinman step from the previous tick's solution (warm start,
+    /// falling back to a cold solve if that fails); converges to the every-tick gain at a
+    /// fraction of the cost.
     Warm,
     /// The gain of the design point, never re-solved.
     Frozen,

@@ -30,6 +30,8 @@ pub struct RobustTracker<T> {
     scaling: StateScaling<T, 4>,
     qs: SMatrix<T, 4, 4>,
     nn: SMatrix<T, 4, 4>,
+    nn_over_rho2: SMatrix<T, 4, 4>,
+    two_over_r: T,
     design_gain: SMatrix<T, 1, 4>,
     design_h: SMatrix<T, 4, 4>,
     gain: SMatrix<T, 1, 4>,
@@ -62,6 +64,9 @@ impl<T: Real> RobustTracker<T> {
             scaling,
             qs: SMatrix::from_diagonal(&design.q),
             nn: SMatrix::from_diagonal(&design.n),
+            nn_over_rho2: SMatrix::from_diagonal(&design.n.component_mul(&design.n))
+                / (design.rho * design.rho),
+            two_over_r: c::<T>(2.0) / design.r,
             design_gain: SMatrix::zeros(),
             design_h: SMatrix::zeros(),
             gain: SMatrix::zeros(),
@@ -116,7 +121,12 @@ impl<T: Real> RobustTracker<T> {
     #[inline]
     fn scaled_problem(&self, x: &SVector<T, 4>) -> Result<ScaledProblem<T>, RiccatiError> {
         let lin = self.scaling.scale_linearization(&self.model.jacobian(x));
-        let s = riccati::hinf_quadratic(&lin.b, self.design.r, self.design.rho, &self.nn)?;
+        // S = (2/r) B B^T - rho^-2 N N^T (eq. 25, as `riccati::hinf_quadratic`), with the constant
+        // disturbance term and 2/r precomputed at construction (r, rho validated there).
+        let s = lin.b * lin.b.transpose() * self.two_over_r - self.nn_over_rho2;
+        if !all_finite(&s) {
+            return Err(RiccatiError::NonFinite);
+        }
         Ok(ScaledProblem { a: lin.a, b: lin.b, s })
     }
 
@@ -149,7 +159,12 @@ impl<T: Real> RobustTracker<T> {
         x: &SVector<T, 4>,
     ) -> Result<(Solution<T, 4>, SMatrix<T, 1, 4>), RiccatiError> {
         let p = self.scaled_problem(x)?;
-        let sol = riccati::refine_care(&p.a, &p.s, &self.qs, &self.h, &self.design.riccati)?;
+        // One Newton-Kleinman step per tick: the previous tick's H is well inside the
+        // quadratic-convergence basin (consecutive operating points differ little), so a second
+        // step changes H by less than the residual tolerance; the acceptance checks still run.
+        let mut opts = self.design.riccati;
+        opts.max_refinement_steps = 1;
+        let sol = riccati::refine_care(&p.a, &p.s, &self.qs, &self.h, &opts)?;
         let k = self.gain_of(&p.b, &sol.x);
         if !all_finite(&k) {
             return Err(RiccatiError::NonFinite);

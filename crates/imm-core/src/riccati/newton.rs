@@ -5,6 +5,9 @@
 //! (then `R(X+) = -D S D`: quadratic convergence). The Lyapunov equation is solved as the
 //! symmetric-vectorised `N(N+1)/2` linear system (LU with partial pivoting on a fixed buffer
 //! of exactly that size, a compile-time constant per `N`).
+//!
+//! The warm start's Hurwitz test of `A - S X0` is a Lyapunov certificate
+//! ([`hurwitz_certificate`]) that reuses the first Newton step's factorisation.
 
 use crate::scalar::Real;
 use nalgebra::SMatrix;

@@ -59,7 +59,12 @@ pub(crate) fn min_eigenvalue<T: Real, const N: usize>(
         m *= two;
         scale /= two;
     }
-    let inv = T::one() / scale;
+    let mut inv = T::one() / scale;
+    if !(inv.finite() && scale.finite() && scale > zero) {
+        // Subnormal or huge extremes: no scaling (the QL iteration copes, only less safely).
+        scale = T::one();
+        inv = T::one();
+    }
     let mut h: Sq<T, N> = [[zero; N]; N];
     for (i, row) in h.iter_mut().enumerate() {
         for (j, v) in row.iter_mut().enumerate() {
@@ -207,6 +212,11 @@ mod tests {
         let x = SMatrix::<f64, 4, 4>::identity() * 2.0;
         assert_eq!(min_eigenvalue(&x).ok().unwrap(), 2.0);
         assert_eq!(min_eigenvalue(&SMatrix::<f64, 3, 3>::zeros()).ok().unwrap(), 0.0);
+        // Extreme magnitudes.
+        let x = SMatrix::<f64, 2, 2>::new(3e-310, 0.0, 0.0, -1e-310);
+        assert_eq!(min_eigenvalue(&x).ok().unwrap(), -1e-310);
+        let x = SMatrix::<f64, 2, 2>::new(1e300, 0.0, 0.0, -1e307);
+        assert_eq!(min_eigenvalue(&x).ok().unwrap(), -1e307);
         let mut x = SMatrix::<f32, 2, 2>::identity();
         x[(0, 1)] = f32::NAN;
         assert!(min_eigenvalue(&x).is_err());

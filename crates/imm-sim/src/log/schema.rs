@@ -119,23 +119,14 @@ pub fn schemas() -> [String; 4] {
 
 /// Writes `v` as a JSON number (`null` if not finite); the text parses back to the same `f64`.
 pub fn write_f64(buf: &mut String, v: f64) -> fmt::Result {
-    if !v.is_finite() {
-        buf.push_str("null");
-        Ok(())
+    if v.is_finite() {
+        // ryu: the shortest text that parses back to the same f64, always with a `.` or an
+        // exponent (`2.0`, `1e-7`), ~5x faster than `core::fmt`.
+        buf.push_str(ryu::Buffer::new().format_finite(v));
     } else {
-        let a = v.abs();
-        if a == 0.0 || (1e-5..1e16).contains(&a) {
-            let start = buf.len();
-            write!(buf, "{v}")?;
-            // Keep floats floats for typed readers: `2` -> `2.0`.
-            if !buf[start..].contains('.') {
-                buf.push_str(".0");
-            }
-            Ok(())
-        } else {
-            write!(buf, "{v:e}")
-        }
+        buf.push_str("null");
     }
+    Ok(())
 }
 
 fn write_array(buf: &mut String, v: &[f64; 4]) -> fmt::Result {

@@ -40,7 +40,8 @@ pub struct LogOptions {
     pub flush_interval_s: f64,
     /// Chunk compression (default zstd).
     pub compression: LogCompression,
-    /// zstd/lz4 level; 0 = the library default \[1\].
+    /// zstd/lz4 level; 0 = the library default (zstd 3). Default 1: the fastest zstd level,
+    /// whose files are only slightly larger for these small JSON messages \[1\].
     pub compression_level: u32,
     /// Compression worker threads; 0 (default) compresses on the calling thread, which suits
     /// many parallel runs \[1\].
@@ -52,7 +53,7 @@ impl Default for LogOptions {
         LogOptions {
             flush_interval_s: 0.1,
             compression: LogCompression::Zstd,
-            compression_level: 0,
+            compression_level: 1,
             compression_threads: 0,
         }
     }
