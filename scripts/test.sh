@@ -28,6 +28,14 @@ cargo build -p imm-core --release --target thumbv7em-none-eabihf
 step "drive firmware under QEMU (Cortex-M4F, f32): RMSE vs host, instruction and size budgets"
 bash scripts/firmware.sh
 
+step "Python package: fresh venv, pip install ./bindings/python, pytest, mypy, examples"
+bash scripts/python_tests.sh
+
+step "MCAP logs read by the official Python mcap package (same venv)"
+cargo build --release -p imm-sim --example write_test_log
+IMM_WRITE_TEST_LOG="$(pwd)/target/release/examples/write_test_log" \
+    target/py-venv/bin/python -m pytest -W error -q tests/python
+
 step "the paper run (the README's main command)"
 cargo run --release -p imm-sim -- paper --out target/paper
 

@@ -16,7 +16,7 @@
 //! | [`dual`] | forward-mode dual numbers for the automatic Jacobian |
 //! | [`riccati`] | the fixed-size Hamiltonian-eigenvector ARE solver, eq. (25) |
 //! | [`scaling`] | the diagonal state scaling x = T xs used by linearisation and design |
-//! | [`reference`] | C^3 multi-stage velocity profiles (vd1, vd2, setpoints) |
+//! | [`reference`](mod@reference) | C^3 multi-stage velocity profiles (vd1, vd2, setpoints) |
 //! | [`flatness`] | the flatness-based x_d, dx_d/dt, u_d of the injection axis (eqs. 11-14) |
 //!
 //! States are in SI units: x1 motor speed \[rad/s\], x2 pressure \[Pa\], x3 piston position \[m\],

@@ -123,7 +123,7 @@ impl RunSeries {
         }
     }
 
-    /// The series of a log read by [`read_log`](crate::log::read_log): ticks present on
+    /// The series of a log read by [`read_log`]: ticks present on
     /// `/state`, `/reference` and `/control` alike, joined on log time. `null` reads as NaN.
     pub fn from_log(log: &LogContents) -> Self {
         #[derive(Default)]

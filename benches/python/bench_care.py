@@ -1,0 +1,91 @@
+"""Benchmark: imm_control.solve_continuous_are vs scipy.linalg.solve_continuous_are vs
+python-control (control.care, the slycot SB02MD path when slycot is installed), on random
+stabilisable LQR problems of n = 4, 8 and 16 states (m = 2 inputs), in one run.
+
+Usage: python benches/python/bench_care.py [--repeat 200] [--sizes 4 8 16]
+
+Each solver is timed per call (Python call overhead and argument conversion included), over
+`--repeat` calls after a warm-up, cycling through a few problems; the medians and the ratios
+scipy / imm_control and control / imm_control are printed. Targets (issue 6): n = 4 at least
+50x faster than scipy, n = 16 at least 5x.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from typing import Callable, List, Tuple
+
+import numpy as np
+import scipy.linalg as sl
+
+import imm_control as ic
+
+try:
+    import control
+except ImportError:  # pragma: no cover
+    control = None
+
+Problem = Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def problems(n: int, m: int, count: int, seed: int) -> List[Problem]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        a = rng.standard_normal((n, n)) / np.sqrt(n)
+        b = rng.standard_normal((n, m))
+        c = rng.standard_normal((n, n))
+        q = c @ c.T / n + 0.1 * np.eye(n)
+        out.append((a, b, 0.5 * (q + q.T), np.eye(m)))
+    return out
+
+
+def medians_us(fs: List[Callable[[Problem], object]], probs: List[Problem], repeat: int) -> List[float]:
+    """Median time per call of each solver in microseconds. The solvers are interleaved call by
+    call, so that load from other processes on a shared machine hits all of them alike."""
+    for f in fs:
+        for p in probs:
+            f(p)
+    times: List[List[int]] = [[] for _ in fs]
+    for k in range(repeat):
+        p = probs[k % len(probs)]
+        for i, f in enumerate(fs):
+            t0 = time.perf_counter_ns()
+            f(p)
+            times[i].append(time.perf_counter_ns() - t0)
+    return [statistics.median(t) / 1e3 for t in times]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=200)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16])
+    args = ap.parse_args()
+    print(f"{'n':>3} {'imm_control [us]':>17} {'scipy [us]':>11} {'control [us]':>13} "
+          f"{'scipy/imm':>10} {'control/imm':>12}")
+    for n in args.sizes:
+        probs = problems(n, 2, 8, 100 + n)
+        for a, b, q, r in probs:  # same answers before timing anything
+            x = ic.solve_continuous_are(a, b, q, r)
+            xs = sl.solve_continuous_are(a, b, q, r)
+            assert np.linalg.norm(x - xs) <= 1e-9 * np.linalg.norm(xs)
+        fs: List[Callable[[Problem], object]] = [
+            lambda p: ic.solve_continuous_are(*p),
+            lambda p: sl.solve_continuous_are(*p),
+        ]
+        if control is not None:
+            fs.append(lambda p: control.care(*p))
+        t = medians_us(fs, probs, args.repeat)
+        t_imm, t_sp = t[0], t[1]
+        if control is not None:
+            t_ct = t[2]
+            ct, ratio_ct = f"{t_ct:13.1f}", f"{t_ct / t_imm:11.1f}x"
+        else:
+            ct, ratio_ct = f"{'-':>13}", f"{'-':>12}"
+        print(f"{n:3d} {t_imm:17.1f} {t_sp:11.1f} {ct} {t_sp / t_imm:9.1f}x {ratio_ct}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,513 @@
+"""imm_control: optimal robust tracking control of the injection axis of an injection molding machine.
+
+Riccati solvers with scipy's and python-control's conventions, backed by a verified Rust solver
+(a fixed-size Hamiltonian-Schur solver for n <= 8, a faer eigenvector solver beyond), the
+injection-axis plant and controller of the paper, closed-loop simulation, MCAP logs and Monte
+Carlo sweeps.
+
+>>> import numpy as np, imm_control as ic
+>>> x = ic.solve_continuous_are(np.array([[0.0, 1.0], [0.0, 0.0]]), [[0.0], [1.0]], np.eye(2), 1.0)
+>>> bool(np.allclose(x, [[np.sqrt(3), 1.0], [1.0, np.sqrt(3)]]))
+True
+
+Every solver returns only a solution whose residual and closed-loop stability were checked;
+otherwise it raises a :class:`RiccatiError` subclass (see :mod:`imm_control._errors`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Literal, Mapping, Optional, Tuple, Union, overload
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _native
+from ._errors import (
+    DesignError,
+    ImaginaryAxisError,
+    ImmError,
+    InvalidRhoError,
+    MagnitudeError,
+    McapError,
+    NonFiniteError,
+    NotConvergedError,
+    NotPositiveDefiniteError,
+    NotStabilizingError,
+    NotSymmetricError,
+    ParameterError,
+    ResidualTooLargeError,
+    RhoNotBracketedError,
+    RiccatiError,
+    RNotPositiveDefiniteError,
+    ScenarioError,
+    SimulationError,
+    SingularRError,
+    SingularX1Error,
+    StableCountError,
+    SweepError,
+)
+from ._native import ImmServo, RobustTracker, VelocityProfile
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "solve_continuous_are",
+    "care",
+    "solve_hinf_are",
+    "min_rho",
+    "ImmServo",
+    "RobustTracker",
+    "VelocityProfile",
+    "load_scenario",
+    "simulate",
+    "sweep",
+    "SimulationResult",
+    "SweepResult",
+    "METRIC_KEYS",
+    "ImmError",
+    "RiccatiError",
+    "ImaginaryAxisError",
+    "StableCountError",
+    "SingularX1Error",
+    "NotConvergedError",
+    "NotStabilizingError",
+    "NotPositiveDefiniteError",
+    "ResidualTooLargeError",
+    "RhoNotBracketedError",
+    "NonFiniteError",
+    "MagnitudeError",
+    "NotSymmetricError",
+    "RNotPositiveDefiniteError",
+    "SingularRError",
+    "InvalidRhoError",
+    "ParameterError",
+    "DesignError",
+    "ScenarioError",
+    "SweepError",
+    "SimulationError",
+    "McapError",
+]
+
+FloatArray = NDArray[np.float64]
+Diagnostics = Dict[str, Any]
+ScenarioLike = Union[str, "os.PathLike[str]", Mapping[str, Any]]
+
+#: The keys of the metrics dict, as printed by ``imm-sim run --json``.
+METRIC_KEYS = (
+    "rmse",
+    "max_abs_error",
+    "iae",
+    "control_energy",
+    "saturated_time",
+    "ticks",
+    "riccati_failures",
+)
+
+_F64 = np.dtype(np.float64)
+
+
+def _mat(x: ArrayLike, name: str) -> FloatArray:
+    """``x`` as a 2-D float64 array (scipy's conversion: ``np.atleast_2d``), or
+    ``TypeError``/``ValueError`` naming the argument."""
+    if type(x) is np.ndarray and x.dtype == _F64 and x.ndim == 2:
+        return x
+    try:
+        arr = np.asarray(x)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be an array-like of real numbers: {exc}") from None
+    kind = arr.dtype.kind
+    if kind == "c":
+        raise TypeError(f"{name} must be real, got complex dtype {arr.dtype}")
+    if kind not in "biuf":
+        raise TypeError(f"{name} must be an array of real numbers, got dtype {arr.dtype}")
+    if arr.ndim > 2:
+        raise ValueError(f"{name} must be at most 2-D, got shape {arr.shape}")
+    return np.atleast_2d(arr.astype(np.float64, copy=False))
+
+
+def _scalar(x: ArrayLike, name: str) -> float:
+    arr = np.asarray(x)
+    if arr.dtype.kind not in "biuf":
+        raise TypeError(f"{name} must be a real number, got dtype {arr.dtype}")
+    if arr.size != 1:
+        raise ValueError(f"{name} must be a scalar (or a 1x1 array), got shape {arr.shape}")
+    return float(arr.reshape(-1)[0])
+
+
+def _diag(d: Optional[Diagnostics]) -> Diagnostics:
+    out = dict(d or {})
+    e = out.get("eigenvalues")
+    if isinstance(e, np.ndarray) and e.ndim == 2:
+        out["eigenvalues"] = e[:, 0] + 1j * e[:, 1]
+    return out
+
+
+@overload
+def solve_continuous_are(
+    a: ArrayLike,
+    b: ArrayLike,
+    q: ArrayLike,
+    r: ArrayLike,
+    e: Optional[ArrayLike] = ...,
+    s: Optional[ArrayLike] = ...,
+    balanced: bool = ...,
+    *,
+    return_diagnostics: Literal[False] = ...,
+) -> FloatArray: ...
+
+
+@overload
+def solve_continuous_are(
+    a: ArrayLike,
+    b: ArrayLike,
+    q: ArrayLike,
+    r: ArrayLike,
+    e: Optional[ArrayLike] = ...,
+    s: Optional[ArrayLike] = ...,
+    balanced: bool = ...,
+    *,
+    return_diagnostics: Literal[True],
+) -> Tuple[FloatArray, Diagnostics]: ...
+
+
+def solve_continuous_are(
+    a: ArrayLike,
+    b: ArrayLike,
+    q: ArrayLike,
+    r: ArrayLike,
+    e: Optional[ArrayLike] = None,
+    s: Optional[ArrayLike] = None,
+    balanced: bool = True,
+    *,
+    return_diagnostics: bool = False,
+) -> Union[FloatArray, Tuple[FloatArray, Diagnostics]]:
+    """Solves the continuous-time algebraic Riccati equation, with scipy's signature and meaning:
+
+    ``A^T X + X A - (X B + S) R^-1 (B^T X + S^T) + Q = 0`` (``E^T X A + A^T X E - (E^T X B + S)
+    R^-1 (B^T X E + S^T) + Q = 0`` with ``e``) for the stabilising ``X``.
+
+    ``n <= 8`` uses the fixed-size Rust core solver (falling back to the faer solver if the core
+    reports a numerical failure), larger ``n`` the faer solver. The returned ``X`` always has a
+    relative residual ``<= 1e-10`` and a Hurwitz closed loop; otherwise a :class:`RiccatiError`
+    subclass is raised (never a wrong ``X``). ``e`` and ``s`` are reduced to the standard form
+    in numpy (``A <- E^-1 A``, ``B <- E^-1 B``; ``A <- A - B R^-1 S^T``, ``Q <- Q - S R^-1 S^T``).
+    ``balanced`` is accepted for compatibility: the solvers always balance (symplectically).
+    With ``return_diagnostics=True`` also returns a dict (``solver``, ``residual``,
+    ``min_eig_x``, ``max_re_closed_loop``, ``rcond_x1``, ``refinement_steps``, ``eigenvalues``
+    of the closed loop, ``fallback_reason``).
+    """
+    del balanced
+    am, bm, qm, rm = _mat(a, "a"), _mat(b, "b"), _mat(q, "q"), _mat(r, "r")
+    em = None if e is None else _mat(e, "e")
+    sm = None if s is None else _mat(s, "s")
+    if em is not None or sm is not None:
+        am, bm, qm, unscale = _reduce(am, bm, qm, rm, em, sm)
+    x, d = _native.solve_lqr(am, bm, qm, rm, return_diagnostics)
+    if em is not None or sm is not None:
+        x = unscale(x)
+    if return_diagnostics:
+        return x, _diag(d)
+    return x
+
+
+def _reduce(
+    a: FloatArray,
+    b: FloatArray,
+    q: FloatArray,
+    r: FloatArray,
+    e: Optional[FloatArray],
+    s: Optional[FloatArray],
+) -> Tuple[FloatArray, FloatArray, FloatArray, Any]:
+    n = a.shape[0]
+    if a.shape != (n, n):
+        raise ValueError(f"a must be square, got shape {a.shape}")
+    if b.shape[0] != n:
+        raise ValueError(f"b must have shape ({n}, m), got {b.shape}")
+    m = b.shape[1]
+    if r.shape != (m, m):
+        raise ValueError(f"r must have shape ({m}, {m}), got {r.shape}")
+    einv: Optional[FloatArray] = None
+    if e is not None:
+        if e.shape != (n, n):
+            raise ValueError(f"e must have shape ({n}, {n}), got {e.shape}")
+        if not np.all(np.isfinite(e)):
+            raise NonFiniteError("e contains NaN or infinity")
+        if np.linalg.cond(e) > 1.0 / np.finfo(float).eps:
+            raise ValueError("e is singular")
+        einv = np.linalg.inv(e)
+        a = einv @ a
+        b = einv @ b
+    if s is not None:
+        if s.shape != (n, m):
+            raise ValueError(f"s must have shape ({n}, {m}), got {s.shape}")
+        if not np.all(np.isfinite(s)):
+            raise NonFiniteError("s contains NaN or infinity")
+        rinv_st = np.linalg.solve(r, s.T)
+        a = a - b @ rinv_st
+        q = q - s @ rinv_st
+        q = 0.5 * (q + q.T)
+
+    def unscale(x: FloatArray) -> FloatArray:
+        if einv is None:
+            return x
+        y: FloatArray = einv.T @ x @ einv
+        return 0.5 * (y + y.T)
+
+    return a, b, q, unscale
+
+
+def care(
+    a: ArrayLike, b: ArrayLike, q: ArrayLike, r: ArrayLike
+) -> Tuple[FloatArray, FloatArray, NDArray[np.complex128]]:
+    """LQR: ``(X, K, E)`` with ``X`` the stabilising CARE solution, ``K = R^-1 B^T X`` the gain
+    (``u = -K x``) and ``E`` the closed-loop eigenvalues of ``A - B K`` (python-control's
+    ``lqr`` returns the same three as ``(K, X, E)``)."""
+    am, bm, rm = _mat(a, "a"), _mat(b, "b"), _mat(r, "r")
+    x = solve_continuous_are(am, bm, q, rm)
+    k: FloatArray = np.linalg.solve(rm, bm.T @ x)
+    ev: NDArray[np.complex128] = np.linalg.eigvals(am - bm @ k).astype(np.complex128)
+    return x, k, ev
+
+
+def _hinf_args(
+    a: ArrayLike, b: ArrayLike, q: ArrayLike, n: Optional[ArrayLike]
+) -> Tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    am, bm, qm = _mat(a, "a"), _mat(b, "b"), _mat(q, "q")
+    nm = np.eye(am.shape[0]) if n is None else _mat(n, "n")
+    return am, bm, qm, nm
+
+
+def solve_hinf_are(
+    a: ArrayLike,
+    b: ArrayLike,
+    q: ArrayLike,
+    r: ArrayLike,
+    rho: float,
+    n: Optional[ArrayLike] = None,
+    return_diagnostics: bool = False,
+) -> Union[FloatArray, Tuple[FloatArray, Diagnostics]]:
+    """The paper's eq. (25): the stabilising ``X >= 0`` of
+
+    ``A^T X + X A - X ((2/r) B B^T - rho^-2 N N^T) X + Q = 0``
+
+    (``r`` a positive scalar, ``N`` the identity by default). Equivalent to scipy's
+    ``solve_continuous_are(A, [B, N], Q, diag(r/2 I, -rho^2 I))``. Raises
+    :class:`NotPositiveDefiniteError` (or another :class:`RiccatiError`) when ``rho`` is at or
+    below ``rho*``."""
+    am, bm, qm, nm = _hinf_args(a, b, q, n)
+    x, d = _native.solve_hinf(
+        am, bm, qm, _scalar(r, "r"), _scalar(rho, "rho"), nm, return_diagnostics
+    )
+    if return_diagnostics:
+        return x, _diag(d)
+    return x
+
+
+def min_rho(
+    a: ArrayLike,
+    b: ArrayLike,
+    q: ArrayLike,
+    r: ArrayLike,
+    n: Optional[ArrayLike] = None,
+    rtol: float = 1e-6,
+    return_bracket: bool = False,
+    return_diagnostics: bool = False,
+) -> Any:
+    """The minimal attenuation level ``rho*`` of eq. (25), by bracketing and bisection to
+    relative width ``rtol``: returns the smallest feasible ``rho`` found (``hi``, for which
+    :func:`solve_hinf_are` succeeds). With ``return_bracket`` returns ``(hi, (lo, hi))``; with
+    ``return_diagnostics`` a dict (``rho``, ``lo``, ``hi`` and the diagnostics of the solve at
+    ``hi``) is appended to the result tuple."""
+    am, bm, qm, nm = _hinf_args(a, b, q, n)
+    rr = _scalar(r, "r")
+    lo, hi = _native.min_rho(am, bm, qm, rr, nm, float(rtol))
+    out: List[Any] = [hi]
+    if return_bracket:
+        out.append((lo, hi))
+    if return_diagnostics:
+        _, d = _native.solve_hinf(am, bm, qm, rr, hi, nm, True)
+        diag = _diag(d)
+        diag.update(rho=hi, lo=lo, hi=hi)
+        out.append(diag)
+    return out[0] if len(out) == 1 else tuple(out)
+
+
+# --------------------------------------------------------------------------- scenarios
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"scenario value of type {type(o).__name__} is not supported")
+
+
+def _source(scenario: ScenarioLike) -> Tuple[str, str, str]:
+    """``(kind, source, default name)`` for the native functions."""
+    if isinstance(scenario, (str, os.PathLike)):
+        p = os.fspath(scenario)
+        return "path", p, os.path.splitext(os.path.basename(p))[0]
+    if isinstance(scenario, Mapping):
+        try:
+            text = json.dumps(dict(scenario), default=_json_default, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise ScenarioError(f"<dict>: {exc}") from None
+        name = scenario.get("name", "scenario")
+        return "json", text, name if isinstance(name, str) else "scenario"
+    raise TypeError(
+        f"scenario must be a path or a dict of scenario-file fields, got {type(scenario).__name__}"
+    )
+
+
+def load_scenario(path: Union[str, "os.PathLike[str]"]) -> Dict[str, Any]:
+    """Reads and validates a scenario file (TOML); returns its fields as a dict (the form
+    :func:`simulate` and :func:`sweep` also accept). Raises :class:`ScenarioError` naming the
+    file and the field."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+    out: Dict[str, Any] = json.loads(_native.load_scenario_json(os.fspath(path)))
+    return out
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """One closed-loop run, sampled at the control ticks (SI units: rad/s, Pa, m, m/s, V)."""
+
+    name: str
+    description: str
+    #: Tick times, shape (T,).
+    t: FloatArray
+    #: True plant state, shape (T, 4).
+    x: FloatArray
+    #: Measured state (with sensor noise), shape (T, 4).
+    x_meas: FloatArray
+    #: Reference state x_d, shape (T, 4).
+    x_ref: FloatArray
+    #: Applied command, shape (T,).
+    u: FloatArray
+    #: Feedforward u_d, shape (T,).
+    u_ff: FloatArray
+    #: Command before saturation, shape (T,).
+    u_unsat: FloatArray
+    #: Clipped to the drive limits, shape (T,), bool.
+    saturated: NDArray[np.bool_]
+    #: Feedback gain K (physical units), shape (T, 4).
+    gain: FloatArray
+    #: Controller status word per tick (``solved``, ``refined``, ...), shape (T,).
+    status: NDArray[np.str_]
+    #: Relative residual of each tick's Riccati solution (NaN when none ran), shape (T,).
+    riccati_residual: FloatArray
+    #: Smallest eigenvalue of each tick's solution H (NaN when none ran), shape (T,).
+    riccati_min_eig: FloatArray
+    #: Plant load force, shape (T,).
+    load_force: FloatArray
+    #: Design-point gain, shape (4,).
+    design_gain: FloatArray
+    #: The metrics, with the keys and values of ``imm-sim run --json``.
+    metrics: Dict[str, Any] = field(default_factory=dict)
+    #: The MCAP log written, if any.
+    mcap_path: Optional[str] = None
+
+
+def simulate(
+    scenario: ScenarioLike, write_mcap: Optional[Union[str, "os.PathLike[str]"]] = None
+) -> SimulationResult:
+    """Runs a scenario (a TOML file path, or a dict with the scenario-file fields) in the Rust
+    closed-loop simulator, with the GIL released. ``write_mcap`` writes the MCAP log there."""
+    kind, source, name = _source(scenario)
+    mcap = None if write_mcap is None else os.fspath(write_mcap)
+    d = _native.simulate(kind, source, name, mcap)
+    return SimulationResult(
+        name=d["name"],
+        description=d["description"],
+        t=d["t"],
+        x=d["x"],
+        x_meas=d["x_meas"],
+        x_ref=d["x_ref"],
+        u=d["u"],
+        u_ff=d["u_ff"],
+        u_unsat=d["u_unsat"],
+        saturated=np.asarray(d["saturated"], dtype=bool),
+        gain=d["gain"],
+        status=np.asarray(d["status"], dtype=np.str_),
+        riccati_residual=d["riccati_residual"],
+        riccati_min_eig=d["riccati_min_eig"],
+        load_force=d["load_force"],
+        design_gain=d["design_gain"],
+        metrics=json.loads(d["metrics_json"]),
+        mcap_path=mcap,
+    )
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """A Monte Carlo sweep: the drawn values and every sample's metrics."""
+
+    samples: int
+    seed: int
+    #: The varied parameter names, in order.
+    names: Tuple[str, ...]
+    #: Drawn values, shape (samples, len(names)).
+    values: FloatArray
+    #: Per-sample metrics: ``rmse``, ``max_abs_error``, ``iae`` of shape (samples, 4),
+    #: ``control_energy``, ``saturated_time``, ``ticks``, ``riccati_failures`` of shape (samples,).
+    metrics: Dict[str, NDArray[Any]]
+    #: ``{"mean", "p95", "worst"}`` per metric (a list of four for per-state metrics), as
+    #: ``imm-sim sweep --json``.
+    summary: Dict[str, Any]
+
+
+def sweep(
+    scenario: ScenarioLike,
+    vary: Mapping[str, Tuple[float, float]],
+    samples: int = 100,
+    seed: int = 0,
+) -> SweepResult:
+    """Monte Carlo over uniform ranges ``vary = {"mt": (40, 80), "model.kv": (90, 110)}`` (plant
+    parameters; prefix ``model.`` for the controller's model), ``samples`` runs in parallel in
+    Rust with the GIL released. The same ``seed`` gives the same samples."""
+    if not isinstance(vary, Mapping) or not vary:
+        raise TypeError("vary must be a non-empty dict {name: (lo, hi)}")
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)):
+        raise TypeError(f"samples must be an int, got {type(samples).__name__}")
+    if samples < 1:
+        raise SweepError("samples must be >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise TypeError("seed must be a non-negative int")
+    names: List[str] = []
+    lo: List[float] = []
+    hi: List[float] = []
+    for k, v in vary.items():
+        if not isinstance(k, str):
+            raise TypeError(f"vary keys must be parameter names (str), got {k!r}")
+        try:
+            a, b = v
+            lo_v, hi_v = float(a), float(b)
+        except (TypeError, ValueError):
+            raise TypeError(f"vary[{k!r}] must be a pair (lo, hi) of real numbers") from None
+        names.append(k)
+        lo.append(lo_v)
+        hi.append(hi_v)
+    kind, source, name = _source(scenario)
+    raw = json.loads(_native.sweep(kind, source, name, names, lo, hi, int(samples), int(seed)))
+    runs = raw.pop("runs")
+    values = np.asarray(raw.pop("values"), dtype=np.float64).reshape(int(samples), len(names))
+    metrics: Dict[str, NDArray[Any]] = {
+        key: np.asarray([r[key] for r in runs], dtype=np.int64 if key in ("ticks", "riccati_failures") else np.float64)
+        for key in METRIC_KEYS
+    }
+    return SweepResult(
+        samples=int(raw.pop("samples")),
+        seed=int(raw.pop("seed")),
+        names=tuple(names),
+        values=values,
+        metrics=metrics,
+        summary=raw,
+    )
+

@@ -1,0 +1,39 @@
+//! `imm_control._native`: the compiled part of the Python package `imm_control`.
+//!
+//! The pure-Python facade (`python/imm_control/__init__.py`) converts arguments the way scipy
+//! does (lists and other real dtypes to `float64`, `np.atleast_2d`), checks their shapes, and
+//! calls the functions here:
+//!
+//! | function / class | what |
+//! |---|---|
+//! | `solve_lqr`, `solve_quadratic`, `solve_hinf`, `min_rho` | the Riccati solvers ([`riccati`]) |
+//! | `ImmServo`, `VelocityProfile`, `RobustTracker` | the plant, the reference and the controller ([`plant`]) |
+//! | `load_scenario_json`, `scenario_text`, `simulate`, `sweep` | scenarios, simulation, Monte Carlo ([`sim`]) |
+//!
+//! Errors become the exception classes of `imm_control._errors` ([`errors`]). Long calls
+//! (`n > 8` solves, `min_rho`, `simulate`, `sweep`) release the GIL.
+
+pub mod errors;
+pub mod plant;
+pub mod riccati;
+pub mod sim;
+
+use pyo3::prelude::*;
+
+/// The module `imm_control._native`.
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(riccati::solve_lqr, m)?)?;
+    m.add_function(wrap_pyfunction!(riccati::solve_quadratic, m)?)?;
+    m.add_function(wrap_pyfunction!(riccati::solve_hinf, m)?)?;
+    m.add_function(wrap_pyfunction!(riccati::min_rho, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::load_scenario_json, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::scenario_text, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::sweep, m)?)?;
+    m.add_class::<plant::ImmServo>()?;
+    m.add_class::<plant::VelocityProfile>()?;
+    m.add_class::<plant::RobustTracker>()?;
+    m.add("MAX_FIXED_N", imm_core::riccati::MAX_N)?;
+    Ok(())
+}
