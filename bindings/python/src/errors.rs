@@ -161,18 +161,7 @@ pub fn parameter(e: &ParameterError) -> Fail {
 
 /// A [`DesignError`] as `DesignError` with the design field it names.
 pub fn design(e: &DesignError) -> Fail {
-    let field = match e {
-        DesignError::Q { .. } => "q",
-        DesignError::R => "r",
-        DesignError::Rho | DesignError::RhoBelowCritical { .. } => "rho",
-        DesignError::N { .. } => "n",
-        DesignError::Scale { .. } => "scale",
-        DesignError::InputLimits => "u_max",
-        DesignError::SolvePeriod => "k",
-        DesignError::DesignPoint => "design_velocity",
-        DesignError::Schedule => "schedule",
-        _ => "design",
-    };
+    let field = e.field().unwrap_or("design");
     Fail::new("DesignError", e.to_string()).with("field", field)
 }
 

@@ -378,20 +378,13 @@ pub fn build(file: &ScenarioFile, default_name: &str) -> Result<SimConfig, Field
         design.schedule_len = v.len();
     }
     design.validate().map_err(|e| {
-        use imm_core::control::DesignError as D;
-        let field = match e {
-            D::Q { .. } => "controller.q",
-            D::R => "controller.r",
-            D::Rho | D::RhoBelowCritical { .. } => "controller.rho",
-            D::N { .. } => "controller.n",
-            D::Scale { .. } => "controller.scale",
-            D::InputLimits => "model.u_max",
-            D::SolvePeriod => "controller.k",
-            D::DesignPoint => "controller.design_velocity",
-            D::Schedule => "controller.schedule",
-            _ => "controller",
+        // the drive limits come from the model's parameters, the rest from [controller]
+        let field = match e.field() {
+            Some("u_max") => "model.u_max".to_string(),
+            Some(f) => format!("controller.{f}"),
+            None => "controller".to_string(),
         };
-        bad(field, e)
+        bad(&field, e)
     })?;
 
     let r = &file.reference;

@@ -184,6 +184,26 @@ pub enum DesignError {
     Riccati(RiccatiError),
 }
 
+impl DesignError {
+    /// The [`Design`] field at fault (`q`, `r`, `rho`, `n`, `scale`, `u_max`, `k`,
+    /// `design_velocity`, `schedule`); `None` for a failed Riccati solve, which no single field
+    /// explains.
+    pub const fn field(&self) -> Option<&'static str> {
+        match self {
+            Self::Q { .. } => Some("q"),
+            Self::R => Some("r"),
+            Self::Rho | Self::RhoBelowCritical { .. } => Some("rho"),
+            Self::N { .. } => Some("n"),
+            Self::Scale { .. } => Some("scale"),
+            Self::InputLimits => Some("u_max"),
+            Self::SolvePeriod => Some("k"),
+            Self::DesignPoint => Some("design_velocity"),
+            Self::Schedule => Some("schedule"),
+            Self::Riccati(_) => None,
+        }
+    }
+}
+
 impl core::fmt::Display for DesignError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         const NAMES: [&str; 4] = ["x1", "x2", "x3", "x4"];
