@@ -73,8 +73,15 @@ pub const PSD_RTOL: f64 = 1e-9;
 /// `X S X`, which overflows `f64` (max `1.8e308`) long before the entries reach `1e308`.
 pub const MAX_ABS_ENTRY: f64 = 1e100;
 
-/// Default number of guarded Newton-Kleinman refinement steps.
-pub const DEFAULT_REFINEMENT_STEPS: usize = 2;
+/// Default largest number of guarded Newton-Kleinman refinement steps. Well-conditioned
+/// problems stop after one step (the residual reaches [`REFINED_ENOUGH`]); nearly
+/// unstabilisable ones (`||X|| ~ 1e7`, `rcond(X1) ~ 1e-8`) converge only linearly, by about
+/// 20x per step, and need three or four.
+pub const DEFAULT_REFINEMENT_STEPS: usize = 4;
+
+/// Refinement stops once the relative residual is below this: a few units of round-off, where
+/// a further Newton step cannot reduce the computed residual.
+pub const REFINED_ENOUGH: f64 = 16.0 * f64::EPSILON;
 
 /// Largest `n` for which the refinement's Lyapunov equation is solved by the exact symmetric
 /// Kronecker system (`n(n+1)/2` unknowns, `O(n^6)` flops: about `6e9` at `n = 64`). Larger
@@ -721,7 +728,7 @@ pub fn solve_care_dyn(
     let rel_unrefined = rel;
     let mut steps = 0_usize;
     for _ in 0..opts.max_refinement_steps {
-        if !rel.is_finite() || rel == 0.0 {
+        if !rel.is_finite() || rel <= REFINED_ENOUGH {
             break;
         }
         let acl = a - s * &x;

@@ -179,11 +179,13 @@ fn agrees_with_scipy_fixtures() {
     }
 }
 
-/// Residual bound for random problems. Most draws reach 1e-16 .. 1e-13, but ill-conditioned
-/// single-input draws (n = 13, m = 1: ||X|| = 5e6, rcond(X1) = 6e-8) reach only 5e-11 after the
-/// default two Newton steps; the bound is the solver's own acceptance bound, re-checked here with
-/// an independently computed residual.
-const TOL_RANDOM_RESIDUAL: f64 = imm_sim::riccati_dyn::RESIDUAL_TOL;
+/// Residual bound for random problems, re-checked with an independent (unsymmetrised,
+/// differently associated) evaluation. Most draws reach 1e-16 .. 1e-13; ill-conditioned
+/// single-input draws (n = 13, m = 1: ||X|| = 3e7, rcond(X1) = 2e-8) converge only linearly under
+/// Newton and end near the solver's acceptance bound, where the two evaluations of the same
+/// residual were seen to differ by 20 % (8.8e-11 vs 1.05e-10, CI, Dec 2026). Twice the solver's
+/// own bound covers that evaluation difference and nothing more.
+const TOL_RANDOM_RESIDUAL: f64 = 2.0 * imm_sim::riccati_dyn::RESIDUAL_TOL;
 
 fn random_problem(n: usize, m: usize, vals: &[f64]) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
     let mut it = vals.iter().copied().cycle();
