@@ -34,13 +34,22 @@ impl<T: Real> ImmServo<T> {
     /// The flat inverse of model (7): `x_d`, `dx_d/dt` and `u_d` from the flat output's
     /// derivatives (eqs. 11-14, model.md section 4). Exact; no iteration.
     pub fn flat_reference(&self, r: &FlatSample<T>) -> FlatReference<T> {
+        let z = T::zero();
+        self.flat_reference_loaded(r, [z, z, z])
+    }
+
+    /// The flat inverse with a time-varying extra load `d(t)` \[N\] on top of `FL`, given as
+    /// `[d, d', d'']` (N, N/s, N/s^2): `x2d` gains `d/A1`, and its derivatives `d'/A1` and
+    /// `d''/A1`, so that `x1d` and `u_d` include the flow that compresses the oil while the
+    /// load changes. Exact for model (7) with load `FL + d(t)`.
+    pub fn flat_reference_loaded(&self, r: &FlatSample<T>, load: [T; 3]) -> FlatReference<T> {
         let p = self.params();
         let [y, y1, y2, y3, y4] = r.y;
         let one = T::one();
         let vd = p.vg + p.a1 * y;
-        let x2 = (p.mt * y2 + p.bp * y1 + p.k * y + p.fl) / p.a1;
-        let x2d1 = (p.mt * y3 + p.bp * y2 + p.k * y1) / p.a1;
-        let x2d2 = (p.mt * y4 + p.bp * y3 + p.k * y2) / p.a1;
+        let x2 = (p.mt * y2 + p.bp * y1 + p.k * y + p.fl + load[0]) / p.a1;
+        let x2d1 = (p.mt * y3 + p.bp * y2 + p.k * y1 + load[1]) / p.a1;
+        let x2d2 = (p.mt * y4 + p.bp * y3 + p.k * y2 + load[2]) / p.a1;
         let nn = vd * x2d1 / p.beta_e + p.ct * x2 + p.a1 * y1;
         let dd = p.dp * (one - x2 / p.beta_e);
         let x1 = nn / dd;

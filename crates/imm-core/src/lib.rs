@@ -15,6 +15,8 @@
 //! | [`jacobian`] | linearisation: analytic (eq. 16, corrected) and automatic (dual numbers) |
 //! | [`dual`] | forward-mode dual numbers for the automatic Jacobian |
 //! | [`riccati`] | the fixed-size Hamiltonian-eigenvector ARE solver, eq. (25) |
+//! | [`sampled`] | sampled-data design: ZOH discretisation, discrete Riccati equation, margins |
+//! | [`estimate`] | load-augmented model and steady-state Kalman filter (filter DARE) |
 //! | [`scaling`] | the diagonal state scaling x = T xs used by linearisation and design |
 //! | [`reference`](mod@reference) | C^3 multi-stage velocity profiles (vd1, vd2, setpoints) |
 //! | [`flatness`] | the flatness-based x_d, dx_d/dt, u_d of the injection axis (eqs. 11-14) |
@@ -29,16 +31,21 @@
 
 pub mod control;
 pub mod dual;
+pub mod estimate;
 pub mod flatness;
 pub mod integrate;
 pub mod jacobian;
 pub mod plant;
 pub mod reference;
 pub mod riccati;
+pub mod sampled;
 pub mod scalar;
 pub mod scaling;
 
-pub use control::{Design, DesignError, GainPolicy, RobustTracker, TickOutput, TickStatus};
+pub use control::{
+    Design, DesignError, EstimatingDesign, EstimatingTracker, GainPolicy, RobustTracker, Sampling,
+    TickOutput, TickStatus,
+};
 pub use dual::Dual;
 pub use flatness::FlatReference;
 pub use integrate::{rk4_step, rk4_substeps};

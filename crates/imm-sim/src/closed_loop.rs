@@ -4,7 +4,10 @@
 
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::record::TickRecord;
-use imm_core::control::{Design, DesignError, RobustTracker};
+use imm_core::control::{
+    Design, DesignError, EstimatingDesign, EstimatingTracker, RobustTracker, Sampling,
+};
+use imm_core::estimate::KalmanDesign;
 use imm_core::plant::{ImmParams, ImmServo, ParameterError};
 use imm_core::reference::VelocityProfile;
 use imm_core::rk4_step;
@@ -30,13 +33,30 @@ impl Default for Timing {
     }
 }
 
-/// A step of the plant's load force at time `t` \[s\] by `df` \[N\] (unknown to the controller).
+/// A change of the plant's load force by `df` \[N\] starting at `t` \[s\], unknown to the
+/// controller: a step (`ramp = 0`) or a linear rise over `ramp` \[s\] (cavity pressure builds
+/// up over tens of milliseconds during a fill).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LoadStep {
-    /// Time of the step \[s\].
+    /// Start of the change \[s\].
     pub t: f64,
     /// Change of the load force \[N\].
     pub df: f64,
+    /// Rise time \[s\] (0: an instantaneous step).
+    pub ramp: f64,
+}
+
+impl LoadStep {
+    /// The part of `df` \[N\] in effect at time `t` \[s\].
+    pub fn force_at(&self, t: f64) -> f64 {
+        if t < self.t {
+            0.0
+        } else if self.ramp > 0.0 && t < self.t + self.ramp {
+            self.df * (t - self.t) / self.ramp
+        } else {
+            self.df
+        }
+    }
 }
 
 /// Gaussian sensor noise added to the measured state.
@@ -46,6 +66,28 @@ pub struct Noise {
     pub seed: u64,
     /// Standard deviation per state: rad/s, Pa, m, m/s.
     pub std: [f64; 4],
+}
+
+/// The estimating, sampling-aware design (`[controller] design = "robust"`): the base
+/// [`Design`] of the configuration plus these.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RobustConfig {
+    /// ZOH (discrete LQR) or continuous (eq. 25) gain.
+    pub sampling: Sampling,
+    /// Sensors and noise model of the Kalman filter.
+    pub estimator: KalmanDesign<f64>,
+    /// Bandwidth of the load estimate's reference filter \[rad/s\] (0: unfiltered).
+    pub load_bandwidth: f64,
+}
+
+impl Default for RobustConfig {
+    fn default() -> Self {
+        Self {
+            sampling: Sampling::Zoh,
+            estimator: KalmanDesign::default(),
+            load_bandwidth: imm_core::control::DEFAULT_LOAD_BANDWIDTH,
+        }
+    }
 }
 
 /// Everything a closed-loop run needs.
@@ -67,6 +109,9 @@ pub struct SimConfig {
     pub load_steps: Vec<LoadStep>,
     /// Sensor noise, if any.
     pub noise: Option<Noise>,
+    /// `None`: the paper's controller ([`RobustTracker`]); `Some`: the estimating, sampling-aware
+    /// controller ([`EstimatingTracker`]) with the same base design.
+    pub robust: Option<RobustConfig>,
 }
 
 impl SimConfig {
@@ -81,6 +126,7 @@ impl SimConfig {
             timing: Timing::default(),
             load_steps: Vec::new(),
             noise: None,
+            robust: None,
         }
     }
 }
@@ -125,7 +171,7 @@ impl std::fmt::Display for SimError {
             }
             Self::EndTime => write!(f, "[timing] t_end must be finite and > 0"),
             Self::LoadStep { index } => {
-                write!(f, "[[load_step]] #{index}: t and df must be finite")
+                write!(f, "[[load_step]] #{index}: t and df must be finite, ramp finite and >= 0")
             }
             Self::NoiseStd { index } => write!(f, "[noise] std[{index}] must be finite and >= 0"),
         }
@@ -143,12 +189,56 @@ pub struct SimResult {
     pub design_gain: [f64; 4],
 }
 
+/// The controller of a run.
+#[derive(Clone, Debug)]
+enum Controller {
+    Paper(Box<RobustTracker<f64>>),
+    Estimating(Box<EstimatingTracker<f64>>),
+}
+
+/// What the loop needs from one controller tick.
+struct Tick {
+    out: imm_core::control::TickOutput<f64>,
+    x_ref: nalgebra::SVector<f64, 4>,
+    load_estimate: f64,
+}
+
+impl Controller {
+    fn reset(&mut self) {
+        match self {
+            Self::Paper(t) => t.reset(),
+            Self::Estimating(t) => t.reset(),
+        }
+    }
+
+    fn tick(&mut self, y: &SVector<f64, 4>, sample: &imm_core::FlatSample<f64>) -> Tick {
+        match self {
+            Self::Paper(t) => {
+                let r = t.reference(sample);
+                Tick { out: t.update(y, &r), x_ref: r.x, load_estimate: f64::NAN }
+            }
+            Self::Estimating(t) => {
+                let o = t.update(y, sample);
+                Tick { out: o.tick, x_ref: o.reference.x, load_estimate: o.estimate[4] }
+            }
+        }
+    }
+
+    fn design_gain(&self) -> [f64; 4] {
+        let g = match self {
+            Self::Paper(t) => *t.design_gain(),
+            Self::Estimating(t) => *t.gain(),
+        };
+        [g[0], g[1], g[2], g[3]]
+    }
+}
+
 /// A validated, ready-to-run closed loop.
 #[derive(Clone, Debug)]
 pub struct ClosedLoop {
     cfg: SimConfig,
     plant: ImmServo<f64>,
-    tracker: RobustTracker<f64>,
+    controller: Controller,
     substeps: u32,
     ticks: u64,
 }
@@ -176,7 +266,7 @@ impl ClosedLoop {
             return Err(SimError::EndTime);
         }
         for (index, s) in cfg.load_steps.iter().enumerate() {
-            if !(s.t.is_finite() && s.df.is_finite()) {
+            if !(s.t.is_finite() && s.df.is_finite() && s.ramp.is_finite() && s.ramp >= 0.0) {
                 return Err(SimError::LoadStep { index });
             }
         }
@@ -187,10 +277,26 @@ impl ClosedLoop {
                 }
             }
         }
-        let tracker = RobustTracker::new(model, cfg.design).map_err(SimError::Design)?;
+        let controller = match cfg.robust {
+            None => Controller::Paper(Box::new(
+                RobustTracker::new(model, cfg.design).map_err(SimError::Design)?,
+            )),
+            Some(rc) => {
+                let d = EstimatingDesign {
+                    base: cfg.design,
+                    sampling: rc.sampling,
+                    ts: tm.ts,
+                    estimator: rc.estimator,
+                    load_bandwidth: rc.load_bandwidth,
+                };
+                Controller::Estimating(Box::new(
+                    EstimatingTracker::new(model, d).map_err(SimError::Design)?,
+                ))
+            }
+        };
         // ticks at t = k ts for k = 0..ticks, covering [0, t_end)
         let ticks = ((t_end / tm.ts) - 1e-9).ceil().max(1.0) as u64;
-        Ok(Self { cfg, plant, tracker, substeps: substeps as u32, ticks })
+        Ok(Self { cfg, plant, controller, substeps: substeps as u32, ticks })
     }
 
     /// Number of control ticks of the run.
@@ -205,7 +311,7 @@ impl ClosedLoop {
 
     /// The plant with the load force in effect at time `t`.
     fn plant_at(&self, t: f64) -> ImmServo<f64> {
-        let df: f64 = self.cfg.load_steps.iter().filter(|s| s.t <= t).map(|s| s.df).sum();
+        let df: f64 = self.cfg.load_steps.iter().map(|s| s.force_at(t)).sum();
         if df == 0.0 {
             return self.plant;
         }
@@ -224,7 +330,7 @@ impl ClosedLoop {
     ) -> Result<SimResult, E> {
         let ts = self.cfg.timing.ts;
         let h = ts / f64::from(self.substeps);
-        self.tracker.reset();
+        self.controller.reset();
         let start = self.plant.flat_reference(&self.cfg.profile.sample(0.0));
         let mut x: SVector<f64, 4> = start.x;
         let mut rng = ChaCha8Rng::seed_from_u64(self.cfg.noise.map_or(0, |n| n.seed));
@@ -236,15 +342,15 @@ impl ClosedLoop {
         let mut plant = self.plant_at(0.0);
         for k in 0..self.ticks {
             let t = k as f64 * ts;
-            let r = self.tracker.reference(&self.cfg.profile.sample(t));
+            let sample = self.cfg.profile.sample(t);
             let mut xm = x;
             if let Some(nd) = &normals {
                 for i in 0..4 {
                     xm[i] += nd[i].sample(&mut rng);
                 }
             }
-            let out = self.tracker.update(&xm, &r);
-            let e = x - r.x;
+            let Tick { out, x_ref, load_estimate } = self.controller.tick(&xm, &sample);
+            let e = x - x_ref;
             acc.add(
                 &[e[0], e[1], e[2], e[3]],
                 out.u,
@@ -255,7 +361,7 @@ impl ClosedLoop {
                 t,
                 x: [x[0], x[1], x[2], x[3]],
                 x_meas: [xm[0], xm[1], xm[2], xm[3]],
-                x_ref: [r.x[0], r.x[1], r.x[2], r.x[3]],
+                x_ref: [x_ref[0], x_ref[1], x_ref[2], x_ref[3]],
                 u: out.u,
                 u_ff: out.u_ff,
                 u_unsat: out.u_unsat,
@@ -265,6 +371,7 @@ impl ClosedLoop {
                 riccati_min_eig: out.min_eig,
                 status: out.status.as_str(),
                 load_force: plant.params().fl,
+                load_estimate,
             };
             on_tick(&rec)?;
             let u = Vector1::new(out.u);
@@ -276,8 +383,7 @@ impl ClosedLoop {
                 x = rk4_step(&plant, &x, &u, h);
             }
         }
-        let g = self.tracker.design_gain();
-        Ok(SimResult { metrics: acc.finish(), design_gain: [g[0], g[1], g[2], g[3]] })
+        Ok(SimResult { metrics: acc.finish(), design_gain: self.controller.design_gain() })
     }
 }
 

@@ -31,4 +31,7 @@ pub struct TickRecord {
     pub status: &'static str,
     /// Plant load force FL at the tick \[N\] (changes with load steps).
     pub load_force: f64,
+    /// The controller's estimate of the load force beyond its model's FL \[N\] (the
+    /// estimating design; NaN for the paper's design, which has no estimator).
+    pub load_estimate: f64,
 }

@@ -19,6 +19,16 @@
 //! policy = "every_tick"         # every_tick | every_k | warm | frozen | schedule
 //! k = 10                        # solve period of every_k
 //! feedforward = true            # false: the paper's pure law u = -K E
+//! design = "paper"              # paper (eq. 25 on measured x) | robust (Kalman + load + ZOH;
+//!                               # its default r is 0.5, see imm_core::control::ROBUST_DEFAULT_R)
+//! sampling = "zoh"              # robust only: zoh (discrete LQR) | continuous (eq. 25 gain)
+//! [estimator]                   # robust only: the Kalman filter's sensors and noise model
+//! sensors = ["speed", "pressure", "position", "velocity"]  # which states are measured
+//! meas_std = [0.5, 2e4, 1e-5, 1e-4]      # sensor noise std: rad/s, Pa, m, m/s
+//! process_std = [20.0, 2e6, 1e-4, 0.05]  # model-error intensity per sqrt(s) on dx1..dx4
+//! load_rate_std = 2e5                    # load random walk, N/sqrt(s)
+//! load_scale = 1e4                       # N per scaled unit of the load state
+//! load_bandwidth = 0.0                   # rad/s: filter of the load estimate into x_d, u_d (0: none)
 //! [reference]
 //! stages = [[0.04, 0.010], [0.1, 0.040]]  # [velocity m/s, stroke m]
 //! blend = 0.03                  # s
@@ -31,13 +41,16 @@
 //! [[load_step]]
 //! t = 0.9                       # s
 //! df = 3000.0                   # N
+//! ramp = 0.0                    # s: rise time (0 = a step)
 //! [noise]
 //! seed = 1
 //! std = [0.5, 2e4, 1e-5, 1e-4]  # rad/s, Pa, m, m/s
 //! ```
 
-use crate::closed_loop::{LoadStep, Noise, SimConfig, SimError, Timing};
+use crate::closed_loop::{LoadStep, Noise, RobustConfig, SimConfig, SimError, Timing};
+use imm_core::control::Sampling;
 use imm_core::control::{Design, GainPolicy};
+use imm_core::estimate::Sensor;
 use imm_core::plant::ImmParams;
 use imm_core::reference::{ProfileError, Stage, VelocityProfile};
 use nalgebra::SVector;
@@ -132,6 +145,47 @@ pub struct ScenarioFile {
     pub load_step: Vec<LoadStepFile>,
     /// Sensor noise.
     pub noise: Option<NoiseFile>,
+    /// The Kalman filter of the robust design.
+    pub estimator: Option<EstimatorFile>,
+}
+
+/// `[estimator]` (only with `controller.design = "robust"`): the fields of
+/// [`KalmanDesign`](imm_core::estimate::KalmanDesign).
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorFile {
+    /// Measured states by name: `speed`, `pressure`, `position`, `velocity`.
+    pub sensors: Option<Vec<String>>,
+    /// Sensor noise std: rad/s, Pa, m, m/s.
+    pub meas_std: Option<[f64; 4]>,
+    /// Process noise intensity on dx1..dx4 per sqrt(s).
+    pub process_std: Option<[f64; 4]>,
+    /// Load random-walk intensity \[N/sqrt(s)\].
+    pub load_rate_std: Option<f64>,
+    /// Scale of the load state \[N\].
+    pub load_scale: Option<f64>,
+    /// Bandwidth of the load estimate's reference filter \[rad/s\] (0: unfiltered).
+    pub load_bandwidth: Option<f64>,
+}
+
+/// `controller.design`.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum DesignName {
+    /// The paper's controller: eq. (25) on the measured state.
+    Paper,
+    /// Kalman estimate of state and load, ZOH-aware gain.
+    Robust,
+}
+
+/// `controller.sampling`.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum SamplingName {
+    /// Discrete LQR of the ZOH model.
+    Zoh,
+    /// The continuous eq. (25) gain.
+    Continuous,
 }
 
 /// `[plant]` / `[model]`: [`ImmParams`] fields, SI units.
@@ -207,6 +261,10 @@ pub struct ControllerFile {
     pub design_velocity: Option<f64>,
     /// Newton-Kleinman refinement steps of each solve.
     pub refinement_steps: Option<u8>,
+    /// `paper` (default) or `robust`.
+    pub design: Option<DesignName>,
+    /// Gain of the robust design: `zoh` (default) or `continuous`.
+    pub sampling: Option<SamplingName>,
 }
 
 /// The gain policies by their scenario-file names.
@@ -257,6 +315,9 @@ pub struct LoadStepFile {
     pub t: f64,
     /// Force change \[N\].
     pub df: f64,
+    /// Rise time \[s\] (default 0: a step).
+    #[serde(default)]
+    pub ramp: f64,
 }
 
 /// `[noise]`.
@@ -341,6 +402,8 @@ pub fn build(file: &ScenarioFile, default_name: &str) -> Result<SimConfig, Field
     }
     if let Some(r) = c.r {
         design.r = r;
+    } else if c.design == Some(DesignName::Robust) {
+        design.r = imm_core::control::ROBUST_DEFAULT_R;
     }
     if let Some(rho) = c.rho {
         design.rho = rho;
@@ -431,8 +494,9 @@ pub fn build(file: &ScenarioFile, default_name: &str) -> Result<SimConfig, Field
         t_end: file.timing.t_end,
     };
     let load_steps: Vec<LoadStep> =
-        file.load_step.iter().map(|s| LoadStep { t: s.t, df: s.df }).collect();
+        file.load_step.iter().map(|s| LoadStep { t: s.t, df: s.df, ramp: s.ramp }).collect();
     let noise = file.noise.as_ref().map(|n| Noise { seed: n.seed, std: n.std });
+    let robust = robust_config(file)?;
     let cfg = SimConfig {
         name: file.name.clone().unwrap_or_else(|| default_name.to_string()),
         plant,
@@ -442,6 +506,7 @@ pub fn build(file: &ScenarioFile, default_name: &str) -> Result<SimConfig, Field
         timing,
         load_steps,
         noise,
+        robust,
     };
     // The remaining checks (timing, loads, noise; the design solve itself) name their field too.
     crate::closed_loop::ClosedLoop::new(cfg.clone()).map_err(|e| {
@@ -454,6 +519,15 @@ pub fn build(file: &ScenarioFile, default_name: &str) -> Result<SimConfig, Field
             SimError::Design(imm_core::control::DesignError::RhoBelowCritical { .. }) => {
                 "controller.rho".to_string()
             }
+            SimError::Design(imm_core::control::DesignError::Estimator(e)) => {
+                e.field().map_or("estimator".to_string(), |f| format!("estimator.{f}"))
+            }
+            SimError::Design(imm_core::control::DesignError::LoadBandwidth) => {
+                "estimator.load_bandwidth".to_string()
+            }
+            SimError::Design(imm_core::control::DesignError::ControlPeriod) => {
+                "timing.ts".to_string()
+            }
             SimError::Design(_) => "controller".to_string(),
             SimError::Plant(p) => format!("plant.{}", p.field()),
             SimError::Model(p) => format!("model.{}", p.field()),
@@ -461,4 +535,69 @@ pub fn build(file: &ScenarioFile, default_name: &str) -> Result<SimConfig, Field
         bad(&field, e)
     })?;
     Ok(cfg)
+}
+
+/// The robust design's configuration from `[controller] design/sampling` and `[estimator]`.
+fn robust_config(file: &ScenarioFile) -> Result<Option<RobustConfig>, FieldError> {
+    let c = &file.controller;
+    let robust = c.design == Some(DesignName::Robust);
+    if !robust {
+        if c.sampling.is_some() {
+            return Err(bad("controller.sampling", "only meaningful with design = \"robust\""));
+        }
+        if file.estimator.is_some() {
+            return Err(bad("estimator", "only meaningful with controller.design = \"robust\""));
+        }
+        return Ok(None);
+    }
+    if c.policy.is_some() {
+        return Err(bad(
+            "controller.policy",
+            "the robust design uses the design-point gain; policy is for design = \"paper\"",
+        ));
+    }
+    let mut rc = RobustConfig {
+        sampling: match c.sampling.unwrap_or(SamplingName::Zoh) {
+            SamplingName::Zoh => Sampling::Zoh,
+            SamplingName::Continuous => Sampling::Continuous,
+        },
+        ..RobustConfig::default()
+    };
+    if let Some(e) = &file.estimator {
+        let k = &mut rc.estimator;
+        if let Some(names) = &e.sensors {
+            k.sensors = [false; 4];
+            for n in names {
+                let s = Sensor::from_name(n).ok_or_else(|| {
+                    bad(
+                        "estimator.sensors",
+                        format!("unknown sensor `{n}` (speed, pressure, position, velocity)"),
+                    )
+                })?;
+                k.sensors[s as usize] = true;
+            }
+        }
+        if let Some(v) = e.meas_std {
+            k.meas_std = SVector::from(v);
+        }
+        if let Some(v) = e.process_std {
+            k.process_std = SVector::from(v);
+        }
+        if let Some(v) = e.load_rate_std {
+            k.load_rate_std = v;
+        }
+        if let Some(v) = e.load_scale {
+            k.load_scale = v;
+        }
+        if let Some(v) = e.load_bandwidth {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad("estimator.load_bandwidth", "must be finite and >= 0 (rad/s)"));
+            }
+            rc.load_bandwidth = v;
+        }
+        k.validate().map_err(|err| {
+            bad(&err.field().map_or("estimator".to_string(), |f| format!("estimator.{f}")), err)
+        })?;
+    }
+    Ok(Some(rc))
 }

@@ -182,12 +182,21 @@ pub enum DesignError {
     Schedule,
     /// The Riccati solve at the design point (or at a schedule point) failed.
     Riccati(RiccatiError),
+    /// The estimator of an [`EstimatingDesign`](crate::control::EstimatingDesign) is invalid
+    /// or its filter Riccati equation has no solution.
+    Estimator(crate::estimate::EstimatorError),
+    /// The control period `ts` is not finite and > 0.
+    ControlPeriod,
+    /// The load-filter bandwidth is not finite and >= 0.
+    LoadBandwidth,
+    /// The sampled-data (ZOH) design failed: discretisation or the control DARE.
+    Sampled(crate::sampled::DareError),
 }
 
 impl DesignError {
     /// The [`Design`] field at fault (`q`, `r`, `rho`, `n`, `scale`, `u_max`, `k`,
-    /// `design_velocity`, `schedule`); `None` for a failed Riccati solve, which no single field
-    /// explains.
+    /// `design_velocity`, `schedule`, `ts`, or an `[estimator]` field); `None` for a failed
+    /// Riccati solve, which no single field explains.
     pub const fn field(&self) -> Option<&'static str> {
         match self {
             Self::Q { .. } => Some("q"),
@@ -199,7 +208,10 @@ impl DesignError {
             Self::SolvePeriod => Some("k"),
             Self::DesignPoint => Some("design_velocity"),
             Self::Schedule => Some("schedule"),
-            Self::Riccati(_) => None,
+            Self::Estimator(e) => e.field(),
+            Self::ControlPeriod => Some("ts"),
+            Self::LoadBandwidth => Some("load_bandwidth"),
+            Self::Riccati(_) | Self::Sampled(_) => None,
         }
     }
 }
@@ -226,6 +238,10 @@ impl core::fmt::Display for DesignError {
                 f.write_str("schedule velocities must be 2..=8 finite, strictly increasing values")
             }
             Self::Riccati(e) => write!(f, "Riccati equation (25) at the design point: {e}"),
+            Self::Estimator(e) => write!(f, "estimator: {e}"),
+            Self::ControlPeriod => f.write_str("the control period ts must be finite and > 0"),
+            Self::LoadBandwidth => f.write_str("load_bandwidth must be finite and >= 0 (rad/s)"),
+            Self::Sampled(e) => write!(f, "sampled-data design at the design point: {e}"),
         }
     }
 }

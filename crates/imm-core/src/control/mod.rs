@@ -18,11 +18,16 @@
 //! tick keeps the last good gain; a non-finite measurement holds the last safe command).
 
 mod design;
+mod estimating;
 mod schedule;
 mod status;
 mod tracker;
 
 pub use design::{Design, DesignError, GainPolicy};
+pub use estimating::{
+    DEFAULT_LOAD_BANDWIDTH, EstimatingDesign, EstimatingOutput, EstimatingTracker,
+    ROBUST_DEFAULT_R, Sampling,
+};
 pub use schedule::{GainSchedule, MAX_SCHEDULE_POINTS};
 pub use status::{GainSource, Saturation, TickOutput, TickStatus};
 pub use tracker::RobustTracker;

@@ -39,6 +39,15 @@ impl<T: Real> ImmServo<T> {
         &self.params
     }
 
+    /// The same axis carrying `extra` \[N\] more load force (`FL + extra`): what a load
+    /// estimate does to the controller's model. A non-finite sum leaves the load unchanged
+    /// (every other parameter stays validated, and `FL` only has to be finite).
+    #[inline]
+    pub fn with_extra_load(&self, extra: T) -> Self {
+        let fl = self.params.fl + extra;
+        if fl.finite() { Self { params: ImmParams { fl, ..self.params } } } else { *self }
+    }
+
     /// Chamber volume `V = Vg + A1*y` \[m^3\] at piston position `y` \[m\].
     #[inline]
     pub fn chamber_volume(&self, y: T) -> T {

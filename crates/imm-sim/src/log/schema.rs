@@ -105,7 +105,8 @@ pub fn controller_schema() -> String {
     "riccati_residual": {{"type": ["number", "null"], "description": "Relative residual of the Riccati solution used this tick [1]; null when no solve ran"}},
     "riccati_min_eig": {{"type": ["number", "null"], "description": "Smallest eigenvalue of the Riccati solution H (scaled units); null when no solve ran"}},
     "status": {{"type": "string", "description": "Controller status word (solved, refined, reused, frozen, scheduled, fallback_last_gain, measurement_fault, ...)"}},
-    "load_force": {{"type": "number", "description": "Plant load force FL [N]"}}
+    "load_force": {{"type": "number", "description": "Plant load force FL [N]"}},
+    "load_estimate": {{"type": ["number", "null"], "description": "Controller's estimate of the load beyond its model's FL [N]; null for the paper's design (no estimator)"}}
   }},
   "required": ["t", "gain", "riccati_residual", "riccati_min_eig", "status", "load_force"]
 }}"#
@@ -219,6 +220,8 @@ pub fn encode_controller(buf: &mut String, rec: &TickRecord) -> fmt::Result {
     write_json_str(buf, rec.status)?;
     key(buf, false, "load_force");
     write_f64(buf, rec.load_force)?;
+    key(buf, false, "load_estimate");
+    write_f64(buf, rec.load_estimate)?;
     buf.push('}');
     Ok(())
 }
@@ -246,6 +249,7 @@ mod tests {
             riccati_min_eig: f64::INFINITY,
             status: "so\"lved\n",
             load_force: 1e4,
+            load_estimate: f64::NAN,
         }
     }
 

@@ -34,6 +34,7 @@ pub fn synthetic_tick(i: usize, dt: f64) -> TickRecord {
         riccati_min_eig: if solved { 3.0e-4 + 1e-5 * w } else { f64::NAN },
         status: STATUSES[i % STATUSES.len()],
         load_force: if t < 1.0 { 1.0e4 } else { 1.5e4 },
+        load_estimate: if i % 3 == 0 { f64::NAN } else { 40.0 * c },
     }
 }
 
@@ -63,7 +64,7 @@ pub fn expected_message(channel: &str, rec: &TickRecord) -> Option<serde_json::V
         super::schema::TOPIC_CONTROLLER => json!({
             "t": n(rec.t), "gain": a(rec.gain), "riccati_residual": n(rec.riccati_residual),
             "riccati_min_eig": n(rec.riccati_min_eig), "status": rec.status,
-            "load_force": n(rec.load_force),
+            "load_force": n(rec.load_force), "load_estimate": n(rec.load_estimate),
         }),
         _ => return None,
     })

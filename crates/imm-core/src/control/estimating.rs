@@ -1,0 +1,285 @@
+//! The estimating, sampling-aware tracker: the paper's flatness-based tracking law on a
+//! Kalman estimate of state and load, with a gain designed for the zero-order hold.
+
+use super::design::{Design, DesignError, GainPolicy};
+use super::status::{GainSource, Saturation, TickOutput, TickStatus};
+use super::tracker::RobustTracker;
+use crate::estimate::{KalmanDesign, LoadObserver};
+use crate::flatness::FlatReference;
+use crate::plant::ImmServo;
+use crate::reference::FlatSample;
+use crate::sampled::{DareOptions, ZohMargins, solve_dare, zoh, zoh_margins};
+use crate::scalar::{Real, all_finite};
+use crate::scaling::StateScaling;
+use nalgebra::{SMatrix, SVector};
+
+/// How the feedback gain of an [`EstimatingTracker`] is designed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sampling {
+    /// The paper's continuous eq. (25) at the design point, applied through the ZOH.
+    Continuous,
+    /// The discrete-time LQR of the ZOH-discretised scaled model at the control period, with
+    /// the continuous weights sampled: `Qd = Qs ts`, `Rd = (r/2) ts` (eq. (25)'s gain is
+    /// `Bs^T H / r`, the LQR gain for `R = r/2`). Exact for the sampled loop at any `ts`.
+    Zoh,
+}
+
+/// The design of an [`EstimatingTracker`]: the paper's [`Design`] (weights, scaling, limits,
+/// feedforward, design point; its gain policy is not used: the gain is that of the design
+/// point), the gain's sampling treatment, the control period and the estimator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimatingDesign<T> {
+    /// Weights, scaling, limits, feedforward and design point.
+    pub base: Design<T>,
+    /// Continuous (eq. 25) or ZOH (discrete LQR) gain.
+    pub sampling: Sampling,
+    /// The control period \[s\] the gain and the filter are designed for.
+    pub ts: T,
+    /// The noise model of the Kalman filter and the available sensors.
+    pub estimator: KalmanDesign<T>,
+    /// Bandwidth \[rad/s\] of the critically damped second-order filter through which the
+    /// load estimate enters the reference (its value and first two derivatives shape `x2d`,
+    /// `x1d` and `u_d`, so that a load change becomes a feasible reference). `0`: unfiltered.
+    pub load_bandwidth: T,
+}
+
+impl<T: Real> EstimatingDesign<T> {
+    /// The default: the paper's design with `r =` [`ROBUST_DEFAULT_R`], a ZOH gain at `ts`,
+    /// the default estimator, an unfiltered load estimate.
+    pub fn with_period(ts: T) -> Self {
+        Self {
+            base: Design { r: T::of_f64(ROBUST_DEFAULT_R), ..Design::paper_default() },
+            sampling: Sampling::Zoh,
+            ts,
+            estimator: KalmanDesign::default(),
+            load_bandwidth: T::of_f64(DEFAULT_LOAD_BANDWIDTH),
+        }
+    }
+}
+
+/// Default input weight of the estimating design: 5x the paper's `r = 0.1`, i.e. about 2.2x
+/// lower feedback gains. The paper's gains (poles near -1000 1/s) drive the saturated loop
+/// into a limit cycle after a sudden load step and amplify sensor noise; `r = 0.5` was the best
+/// compromise over the robustness report's cases (vd1 velocity RMSE, mm/s, r = 0.1 / 0.5 / 2:
+/// FL+mass mismatch 0.31 / 0.50 / 0.73, +3 kN step 76 / 23 / 17, sensor noise 0.57 / 0.28 /
+/// 0.15, 50 ms load ramp - / 0.76 / 1.08).
+pub const ROBUST_DEFAULT_R: f64 = 0.5;
+
+/// Default [`EstimatingDesign::load_bandwidth`] \[rad/s\].
+pub const DEFAULT_LOAD_BANDWIDTH: f64 = 0.0;
+
+/// What one tick of an [`EstimatingTracker`] produced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimatingOutput<T> {
+    /// Command, feedforward, gain and status (as the paper's tracker reports them).
+    pub tick: TickOutput<T>,
+    /// The reference of this tick, with the estimated load in the model (`FL + d`).
+    pub reference: FlatReference<T>,
+    /// The estimate `(x1..x4, d)` the command was computed from (SI, `d` in N).
+    pub estimate: SVector<T, 5>,
+}
+
+/// The robust alternative to [`RobustTracker`] (issue: unknown load, sensor noise, slow
+/// sampling):
+///
+/// 1. a steady-state Kalman filter of the load-augmented model ([`LoadObserver`]) estimates
+///    `x` and the load deviation `d` from the sensors the design declares;
+/// 2. the flatness reference and feedforward are those of the model carrying `FL + d`, so that
+///    an unknown constant load leaves no steady error (the paper's law has no integral action);
+/// 3. `u = sat(u_d - K (x_hat - x_d))` with `K` from the discrete LQR of the ZOH model
+///    ([`Sampling::Zoh`]) or eq. (25) ([`Sampling::Continuous`]), solved once at the design point.
+///
+/// Per tick: one RK4 step of the 5-state model, a 5x4 gain product, one flat reference. No
+/// allocation; the update never panics.
+#[derive(Clone, Copy, Debug)]
+pub struct EstimatingTracker<T> {
+    model: ImmServo<T>,
+    design: EstimatingDesign<T>,
+    observer: LoadObserver<T>,
+    gain: SMatrix<T, 1, 4>,
+    margins: ZohMargins<T>,
+    /// ZOH model of the load filter `[d_f, d_f']` (None: unfiltered).
+    load_filter: Option<crate::sampled::Sampled<T, 2, 1>>,
+    load_state: SVector<T, 2>,
+    u_prev: T,
+    started: bool,
+    ticks: u64,
+}
+
+impl<T: Real> EstimatingTracker<T> {
+    /// Validates the design, designs the gain at the design point and the Kalman filter.
+    ///
+    /// # Errors
+    /// [`DesignError`] naming the field; [`DesignError::Estimator`] for the estimator,
+    /// [`DesignError::Sampled`] if the control DARE fails, [`DesignError::ControlPeriod`] for
+    /// a bad `ts`.
+    pub fn new(model: ImmServo<T>, design: EstimatingDesign<T>) -> Result<Self, DesignError> {
+        let ts = design.ts;
+        if !(ts.finite() && ts > T::zero()) {
+            return Err(DesignError::ControlPeriod);
+        }
+        let base = Design { policy: GainPolicy::Frozen, ..design.base };
+        base.validate()?;
+        let z = T::zero();
+        let x0 = model
+            .flat_reference(&FlatSample {
+                y: [base.design_position, base.design_velocity, z, z, z],
+            })
+            .x;
+        let scaling = StateScaling::new(base.scale).map_err(|_| DesignError::Scale { index: 0 })?;
+        let lin = scaling.scale_linearization(&model.jacobian(&x0));
+        let ks = match design.sampling {
+            Sampling::Continuous => {
+                // The paper's tracker solves (25) at the design point (rho > rho* required).
+                let k = *RobustTracker::new(model, base)?.design_gain();
+                SMatrix::<T, 1, 4>::from_fn(|_, j| k[j] * base.scale[j])
+            }
+            Sampling::Zoh => {
+                let s = zoh(&lin.a, &lin.b, ts).map_err(|_| DesignError::ControlPeriod)?;
+                let q = SMatrix::<T, 4, 4>::from_diagonal(&base.q) * ts;
+                let r = SMatrix::<T, 1, 1>::new(base.r * T::of_f64(0.5) * ts);
+                solve_dare(&s.phi, &s.gamma, &q, &r, &DareOptions::default())
+                    .map_err(DesignError::Sampled)?
+                    .gain
+            }
+        };
+        let margins = zoh_margins(&lin.a, &lin.b, &ks, ts).ok_or(DesignError::Sampled(
+            crate::sampled::DareError::NotStabilising { spectral_radius: f64::NAN },
+        ))?;
+        let gain = scaling.gain_to_physical(&ks);
+        if !all_finite(&gain) {
+            return Err(DesignError::Sampled(crate::sampled::DareError::NonFinite));
+        }
+        let observer = LoadObserver::new(model, &design.estimator, &base.scale, &x0, ts)
+            .map_err(DesignError::Estimator)?;
+        let w = design.load_bandwidth;
+        if !(w.finite() && w >= T::zero()) {
+            return Err(DesignError::LoadBandwidth);
+        }
+        let load_filter = if w > T::zero() {
+            let two = T::of_f64(2.0);
+            let a = nalgebra::Matrix2::new(T::zero(), T::one(), -w * w, -two * w);
+            let b = nalgebra::Vector2::new(T::zero(), w * w);
+            Some(zoh(&a, &b, ts).map_err(|_| DesignError::LoadBandwidth)?)
+        } else {
+            None
+        };
+        Ok(Self {
+            model,
+            design,
+            observer,
+            gain,
+            margins,
+            load_filter,
+            load_state: SVector::zeros(),
+            u_prev: base.u_min,
+            started: false,
+            ticks: 0,
+        })
+    }
+
+    /// One control tick with the measurements `y` (SI; unmeasured entries are ignored) and the
+    /// flat-output sample of the reference. Infallible and panic-free:
+    /// - the filter predicts with the last applied command, then corrects with `y`;
+    /// - a non-finite measured entry skips the correction (the estimate coasts on the model,
+    ///   `measurement_ok = false`); a non-finite estimate holds the last command;
+    /// - the command is clipped to `[u_min, u_max]` (eq. 3) and the clipping reported.
+    pub fn update(&mut self, y: &SVector<T, 4>, sample: &FlatSample<T>) -> EstimatingOutput<T> {
+        self.ticks = self.ticks.wrapping_add(1);
+        let base = self.design.base;
+        if self.started {
+            self.observer.predict(self.u_prev);
+        } else {
+            // First tick: measured states from the sensors, the rest from the reference.
+            let r0 = self.model.flat_reference(sample);
+            let s = &self.design.estimator.sensors;
+            let pick = |i: usize| if s[i] && y[i].finite() { y[i] } else { r0.x[i] };
+            self.observer.reset(&SVector::<T, 4>::new(pick(0), pick(1), pick(2), pick(3)));
+            self.load_state = SVector::zeros();
+            self.started = true;
+        }
+        let measurement_ok = self.observer.correct(y);
+        let z = *self.observer.estimate();
+        let load = self.filtered_load(z[4]);
+        let reference = self.model.flat_reference_loaded(sample, load);
+        let x_hat = SVector::<T, 4>::new(z[0], z[1], z[2], z[3]);
+        let u_ff = if base.feedforward { reference.u } else { T::zero() };
+        let u_unsat = u_ff - (self.gain * (x_hat - reference.x))[0];
+        let (u, saturation) = if !u_unsat.finite() {
+            (self.u_prev, Saturation::None)
+        } else if u_unsat < base.u_min {
+            (base.u_min, Saturation::Low)
+        } else if u_unsat > base.u_max {
+            (base.u_max, Saturation::High)
+        } else {
+            (u_unsat, Saturation::None)
+        };
+        self.u_prev = u;
+        let nan = T::NAN;
+        EstimatingOutput {
+            tick: TickOutput {
+                u,
+                u_ff,
+                u_unsat,
+                gain: self.gain,
+                residual: nan,
+                min_eig: nan,
+                status: TickStatus { gain: GainSource::Frozen, saturation, measurement_ok },
+            },
+            reference,
+            estimate: z,
+        }
+    }
+
+    /// `[d, d', d'']` of the load as it enters the reference: the filter output after this
+    /// tick's estimate `d_hat` (or `[d_hat, 0, 0]` unfiltered).
+    fn filtered_load(&mut self, d_hat: T) -> [T; 3] {
+        let Some(f) = &self.load_filter else {
+            return [d_hat, T::zero(), T::zero()];
+        };
+        let w = self.design.load_bandwidth;
+        let s = f.phi * self.load_state + f.gamma * d_hat;
+        if all_finite(&s) {
+            self.load_state = s;
+        }
+        let [d, d1] = [self.load_state[0], self.load_state[1]];
+        [d, d1, w * w * (d_hat - d) - T::of_f64(2.0) * w * d1]
+    }
+
+    /// Restarts the filter and the command before a new run.
+    pub fn reset(&mut self) {
+        self.u_prev = self.design.base.u_min;
+        self.started = false;
+        self.ticks = 0;
+    }
+
+    /// The feedback gain (physical units: V/(rad/s), V/Pa, V/m, V/(m/s)).
+    pub fn gain(&self) -> &SMatrix<T, 1, 4> {
+        &self.gain
+    }
+
+    /// ZOH margins of the gain at the design point and control period.
+    pub fn margins(&self) -> &ZohMargins<T> {
+        &self.margins
+    }
+
+    /// The Kalman filter.
+    pub fn observer(&self) -> &LoadObserver<T> {
+        &self.observer
+    }
+
+    /// The design.
+    pub fn design(&self) -> &EstimatingDesign<T> {
+        &self.design
+    }
+
+    /// The controller's model (nominal load).
+    pub fn model(&self) -> &ImmServo<T> {
+        &self.model
+    }
+
+    /// Ticks since construction or [`Self::reset`].
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+}
