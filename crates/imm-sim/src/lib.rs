@@ -10,6 +10,7 @@ pub mod metrics;
 pub mod plot;
 pub mod record;
 pub mod riccati_dyn;
+pub mod robustness;
 pub mod run;
 pub mod scenario;
 pub mod shipped;

@@ -70,6 +70,13 @@ enum Command {
         #[arg(short = 'o', long = "out")]
         out: PathBuf,
     },
+    /// The robustness report: the paper's design and the estimating design on load mismatch,
+    /// load steps, bulk-modulus mismatch, sensor noise and ts = 1 ms, with ZOH margins.
+    Robustness {
+        /// Print one JSON object instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
     /// List the shipped scenarios.
     List,
 }
@@ -101,6 +108,14 @@ fn real_main() -> Result<(), String> {
                 if let Some(d) = &out {
                     println!("MCAP logs and plots written to {}", d.display());
                 }
+            }
+        }
+        Command::Robustness { json } => {
+            let report = imm_sim::robustness::run_robustness().map_err(|e| e.to_string())?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+            } else {
+                print!("{}", imm_sim::robustness::format_robustness(&report));
             }
         }
         Command::Run { scenario, out, json, flush_interval } => {

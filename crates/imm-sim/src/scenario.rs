@@ -26,7 +26,8 @@
 //! sensors = ["speed", "pressure", "position", "velocity"]  # which states are measured
 //! meas_std = [0.5, 2e4, 1e-5, 1e-4]      # sensor noise std: rad/s, Pa, m, m/s
 //! process_std = [20.0, 2e6, 1e-4, 0.05]  # model-error intensity per sqrt(s) on dx1..dx4
-//! load_rate_std = 2e5                    # load random walk, N/sqrt(s)
+//! load_rate_std = 2e5                    # load random walk, N/sqrt(s) (default 2e5 with a
+//!                                        # velocity sensor, 1e2 without)
 //! load_scale = 1e4                       # N per scaled unit of the load state
 //! load_bandwidth = 0.0                   # rad/s: filter of the load estimate into x_d, u_d (0: none)
 //! [reference]
@@ -50,7 +51,7 @@
 use crate::closed_loop::{LoadStep, Noise, RobustConfig, SimConfig, SimError, Timing};
 use imm_core::control::Sampling;
 use imm_core::control::{Design, GainPolicy};
-use imm_core::estimate::Sensor;
+use imm_core::estimate::{KalmanDesign, Sensor};
 use imm_core::plant::ImmParams;
 use imm_core::reference::{ProfileError, Stage, VelocityProfile};
 use nalgebra::SVector;
@@ -576,6 +577,8 @@ fn robust_config(file: &ScenarioFile) -> Result<Option<RobustConfig>, FieldError
                 })?;
                 k.sensors[s as usize] = true;
             }
+            // the load intensity's default depends on whether velocity is measured
+            k.load_rate_std = KalmanDesign::<f64>::for_sensors(k.sensors).load_rate_std;
         }
         if let Some(v) = e.meas_std {
             k.meas_std = SVector::from(v);

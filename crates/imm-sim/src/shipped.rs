@@ -30,6 +30,17 @@ shipped!(
     "load_step",
     "noisy",
     "vd1_pure",
+    "robust_vd1",
+    "robust_vd2",
+    "robust_mass_50",
+    "robust_load_mismatch",
+    "robust_load_step",
+    "robust_load_ramp",
+    "robust_air",
+    "robust_noise",
+    "robust_ts1ms_noise",
+    "robust_ts1ms",
+    "robust_sensors",
 );
 
 /// The shipped scenario `name`, parsed.

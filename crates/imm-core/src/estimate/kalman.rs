@@ -44,7 +44,8 @@ impl Sensor {
 /// Defaults: all four sensors; sensor noise std `(0.5 rad/s, 20 kPa, 10 um, 0.1 mm/s)`;
 /// process noise intensities `(0.2 rad/s, 2e4 Pa, 1e-6 m, 5e-4 m/s)` per sqrt(s) on the rates
 /// of `x1..x4` (model error other than the load); the load as a random walk of
-/// `2e5 N/sqrt(s)`; the load scaled by `1e4 N` inside the filter equation. With these the
+/// `2e5 N/sqrt(s)` (see [`KalmanDesign::for_sensors`] for other sensor sets); the load scaled
+/// by `1e4 N` inside the filter equation. With these the
 /// filter trusts the velocity sensor most and the load estimate follows a step within a tick
 /// or two (velocity RMSE results in the robustness report).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -61,13 +62,35 @@ pub struct KalmanDesign<T> {
     pub load_scale: T,
 }
 
+/// Default load random-walk intensity \[N/sqrt(s)\] when velocity is measured: the load then
+/// follows from the velocity's rate of change, and a fast load estimate costs little noise.
+pub const LOAD_RATE_STD_WITH_VELOCITY: f64 = 2e5;
+
+/// Default load random-walk intensity \[N/sqrt(s)\] without a velocity sensor: the load is
+/// inferred from the second difference of the position (and the pressure), which sensor noise
+/// dominates (10 um at 0.5 ms is 40 m/s^2 of apparent acceleration), so the estimate must
+/// average over tens of milliseconds. vd1 with pressure and position measured (20 kPa, 10 um
+/// noise): velocity RMSE 0.55 mm/s at 1e2, 2.1 at 1e3, 93 at 2e5.
+pub const LOAD_RATE_STD_WITHOUT_VELOCITY: f64 = 1e2;
+
+impl<T: Real> KalmanDesign<T> {
+    /// The default design for a sensor set: [`KalmanDesign::default`] with the load intensity
+    /// chosen by whether velocity is measured ([`LOAD_RATE_STD_WITH_VELOCITY`] or
+    /// [`LOAD_RATE_STD_WITHOUT_VELOCITY`]).
+    pub fn for_sensors(sensors: [bool; 4]) -> Self {
+        let lr =
+            if sensors[3] { LOAD_RATE_STD_WITH_VELOCITY } else { LOAD_RATE_STD_WITHOUT_VELOCITY };
+        Self { sensors, load_rate_std: c(lr), ..Self::default() }
+    }
+}
+
 impl<T: Real> Default for KalmanDesign<T> {
     fn default() -> Self {
         Self {
             sensors: [true; 4],
             meas_std: SVector::<T, 4>::new(c(0.5), c(2e4), c(1e-5), c(1e-4)),
             process_std: SVector::<T, 4>::new(c(0.2), c(2e4), c(1e-6), c(5e-4)),
-            load_rate_std: c(2e5),
+            load_rate_std: c(LOAD_RATE_STD_WITH_VELOCITY),
             load_scale: c(1e4),
         }
     }

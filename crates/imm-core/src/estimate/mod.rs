@@ -13,4 +13,7 @@ mod augmented;
 mod kalman;
 
 pub use augmented::LoadAugmented;
-pub use kalman::{EstimatorError, KalmanDesign, LoadObserver, Sensor};
+pub use kalman::{
+    EstimatorError, KalmanDesign, LOAD_RATE_STD_WITH_VELOCITY, LOAD_RATE_STD_WITHOUT_VELOCITY,
+    LoadObserver, Sensor,
+};

@@ -108,15 +108,19 @@ fn norm1<T: Real, const R: usize, const C: usize>(m: &SMatrix<T, R, C>) -> T {
         .fold(T::zero(), |a, v| if v > a { v } else { a })
 }
 
-/// Number of squarings in [`spectral_radius`]: `||M^(2^12)||^(1/4096)` over-estimates the
-/// spectral radius by at most the factor `kappa^(1/4096)` (`kappa` the eigenvector condition
-/// number: 1.0034 for `kappa = 1e6`), and converges to it as the power grows.
-const RADIUS_SQUARINGS: u32 = 12;
+/// Number of squarings in [`spectral_radius`]: `||M^(2^40)||^(2^-40)` over-estimates the
+/// spectral radius by at most the factor `kappa^(2^-40)` (`kappa` the eigenvector condition
+/// number: `1 + 1.3e-11` for `kappa = 1e6`). That resolution matters: a sampled loop's slow
+/// pole sits at `1 - 5e-5` (0.1 1/s at 0.5 ms), and 12 squarings (factor 1.0034) could not tell
+/// it from instability.
+const RADIUS_SQUARINGS: u32 = 40;
 
-/// Spectral radius of `m`, estimated as `||m^(2^12)||_1^(1/4096)` by repeated normalised
-/// squaring (no eigenvalue solver). An over-estimate by at most `kappa^(1/4096)` with `kappa`
-/// the condition number of the eigenvector basis (0.34 % for `kappa = 1e6`); a Jordan block of
-/// size `j` adds about `(j - 1) ln(4096) / 4096` relative. NaN for non-finite input.
+/// Spectral radius of `m`, estimated as `||m^(2^40)||_1^(2^-40)` by repeated normalised
+/// squaring (no eigenvalue solver; 40 products of `N x N` matrices). An over-estimate by at
+/// most `kappa^(2^-40)` with `kappa` the condition number of the eigenvector basis, plus about
+/// `(j - 1) 28 / 2^40` relative for a Jordan block of size `j`; each squaring adds a rounding
+/// error of order `eps` to the logarithm, i.e. `40 eps / 2^40` after the root. NaN for
+/// non-finite input.
 pub fn spectral_radius<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> T {
     if !all_finite(m) {
         return T::NAN;
@@ -137,7 +141,7 @@ pub fn spectral_radius<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> T {
         p /= n;
         log_norm = log_norm * c::<T>(2.0) + n.ln();
     }
-    (log_norm / T::of_f64(f64::from(1_u32 << RADIUS_SQUARINGS))).exp()
+    (log_norm / T::of_f64((1_u64 << RADIUS_SQUARINGS) as f64)).exp()
 }
 
 /// Solves the DARE `X = Phi^T X Phi - Phi^T X Gamma (R + Gamma^T X Gamma)^-1 Gamma^T X Phi + Q`
@@ -297,7 +301,12 @@ mod tests {
     #[test]
     fn spectral_radius_of_known_matrices() {
         let m = Matrix2::new(0.9_f64, 5.0, 0.0, -0.5);
-        assert!((spectral_radius(&m) - 0.9).abs() < 0.9 * 3e-3);
+        // bias kappa^(2^-40): about 1e-12 here
+        assert!((spectral_radius(&m) - 0.9).abs() < 1e-10, "{}", spectral_radius(&m));
+        // a slow pole next to a unit one is resolved
+        let slow = Matrix2::new(1.0_f64 - 5e-5, 300.0, 0.0, 0.2);
+        let r = spectral_radius(&slow);
+        assert!(r < 1.0 && (r - (1.0 - 5e-5)).abs() < 1e-10, "{r}");
         let rot = Matrix2::new(0.0_f64, 0.8, -0.8, 0.0);
         assert!((spectral_radius(&rot) - 0.8).abs() < 1e-12);
         assert_eq!(spectral_radius(&Matrix2::<f64>::zeros()), 0.0);
