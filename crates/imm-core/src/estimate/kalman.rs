@@ -211,6 +211,7 @@ pub struct LoadObserver<T> {
     ts: T,
     error_radius: T,
     dare_iterations: u32,
+    dare_residual: T,
 }
 
 impl<T: Real> LoadObserver<T> {
@@ -288,6 +289,7 @@ impl<T: Real> LoadObserver<T> {
             ts,
             error_radius,
             dare_iterations: sol.iterations,
+            dare_residual: sol.rel_residual,
         })
     }
 
@@ -355,6 +357,11 @@ impl<T: Real> LoadObserver<T> {
         self.dare_iterations
     }
 
+    /// Relative residual of the filter DARE's solution.
+    pub fn dare_residual(&self) -> T {
+        self.dare_residual
+    }
+
     /// The augmented model used for prediction.
     pub fn plant(&self) -> &LoadAugmented<T> {
         &self.plant
@@ -378,6 +385,13 @@ mod tests {
     fn converges_to_an_unknown_constant_load() {
         let mut obs = observer([false, true, true, false]).unwrap();
         assert!(obs.error_spectral_radius() < 1.0);
+        let full = observer([true; 4]).unwrap();
+        std::println!(
+            "filter DARE: residual {:.1e} ({} doublings); pressure+position {:.1e}",
+            full.dare_residual(),
+            full.dare_iterations(),
+            obs.dare_residual()
+        );
         // The true axis carries 2 kN more than the model; start the estimate at the truth's
         // state but with d = 0.
         let truth = LoadAugmented {

@@ -11,11 +11,10 @@ pub struct DareOptions<T> {
     pub max_iterations: u32,
     /// Convergence: `||X_{k+1} - X_k||_1 <= tol ||X_{k+1}||_1` (default `100 eps`).
     pub tol: T,
-    /// Largest accepted relative residual (default `1e-7` in f64, `1e-3` in f32). The
-    /// doubling's accuracy is bounded by the conditioning of the sampled equation, which
-    /// grows like `1/ts` (`Phi -> I`): the filter DARE of the injection axis at `ts = 0.5 ms`
-    /// ends at 3e-9 relative in f64 (and its result varies in the last digits between builds).
-    /// A wrong solution (a non-stabilising or diverged iterate) has a residual of order 1.
+    /// Largest accepted relative residual (default `1e-9` in f64, `1e-4` in f32). The doubling
+    /// alone is limited by the conditioning of the sampled equation, which grows like `1/ts`
+    /// (`Phi -> I`): the filter DARE of the injection axis at `ts = 0.5 ms` ended at 3e-9; the
+    /// Newton steps bring it to 3e-17. A wrong solution has a residual of order 1.
     pub residual_tol: T,
 }
 
@@ -25,7 +24,7 @@ impl<T: Real> Default for DareOptions<T> {
         Self {
             max_iterations: 60,
             tol: T::EPSILON * c(100.0),
-            residual_tol: if f32_like { c(1e-3) } else { c(1e-7) },
+            residual_tol: if f32_like { c(1e-4) } else { c(1e-9) },
         }
     }
 }
@@ -151,11 +150,12 @@ pub fn spectral_radius<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> T {
 /// `A0 = Phi`, `G0 = Gamma R^-1 Gamma^T`, `H0 = Q`:
 /// `W = I + G H`, `A' = A W^-1 A`, `G' = G + A W^-1 G A^T`, `H' = H + A^T H W^-1 A`;
 /// `H_k` converges quadratically to `X` (the horizon doubles every step), typically in 8-14
-/// steps. No eigenvalue problem is solved, so it runs in a few microseconds for `N = 4` and
+/// steps; then up to two Newton (Hewer) steps, each a Stein equation solved by Smith's
+/// doubling, are kept if they lower the residual. No eigenvalue problem is solved, so it runs in a few microseconds for `N = 4` and
 /// uses a fixed, small stack. The result is accepted only with a relative residual below
-/// [`DareOptions::residual_tol`] (f64: about 1e-12 for the control DARE and 3e-9 for the filter DARE of the scaled injection
-/// axis at 0.5 ms)
-/// and a Schur-stable closed loop.
+/// [`DareOptions::residual_tol`] (f64: 3e-17 for the filter DARE of the scaled injection axis
+/// at 0.5 ms; within 3e-12 of scipy's `solve_discrete_are` on its control DARE, and 4e-11 on
+/// random systems, `tests/sampled.rs`) and a Schur-stable closed loop.
 ///
 /// The filter (Kalman) DARE is the dual: `solve_dare(Phi^T, C^T, W, V)` gives the a-priori error
 /// covariance and `K^T` is the predictor gain (see [`crate::estimate`]).
@@ -210,14 +210,19 @@ pub fn solve_dare<T: Real, const N: usize, const M: usize>(
     if !converged {
         return Err(DareError::NotConverged);
     }
-    let x = h;
-    let xg = x * gamma;
-    let den = r + gamma.transpose() * xg;
-    let gain: SMatrix<T, M, N> = solve(&den, &(xg.transpose() * phi)).ok_or(DareError::Singular)?;
-    let ptxp = phi.transpose() * x * phi;
-    let res = ptxp - x - (xg.transpose() * phi).transpose() * gain + q;
-    let scale = q.norm() + x.norm() + ptxp.norm();
-    let rel = if scale > T::zero() { res.norm() / scale } else { res.norm() };
+    // Newton (Hewer) defect correction: keep a step only if the residual falls.
+    let mut best = residual_of(phi, gamma, q, r, &h).ok_or(DareError::Singular)?;
+    for _ in 0..REFINEMENT_STEPS {
+        let acl = phi - gamma * best.gain;
+        let Some(dx) = stein(&acl, &best.res) else { break };
+        let mut xn = best.x + dx;
+        symmetrise(&mut xn);
+        match residual_of(phi, gamma, q, r, &xn) {
+            Some(c) if c.rel < best.rel => best = c,
+            _ => break,
+        }
+    }
+    let Residual { x, gain, rel, .. } = best;
     if !(rel.finite() && rel <= opts.residual_tol) {
         return Err(DareError::Residual { rel_residual: rel.as_f64() });
     }
@@ -226,6 +231,59 @@ pub fn solve_dare<T: Real, const N: usize, const M: usize>(
         return Err(DareError::NotStabilising { spectral_radius: rho.as_f64() });
     }
     Ok(DareSolution { x, gain, rel_residual: rel, spectral_radius: rho, iterations })
+}
+
+/// Newton (Hewer) refinement steps after the doubling (each solves one Stein equation).
+const REFINEMENT_STEPS: usize = 2;
+
+/// A candidate solution with its gain and residual.
+struct Residual<T: Real, const N: usize, const M: usize> {
+    x: SMatrix<T, N, N>,
+    gain: SMatrix<T, M, N>,
+    res: SMatrix<T, N, N>,
+    rel: T,
+}
+
+fn residual_of<T: Real, const N: usize, const M: usize>(
+    phi: &SMatrix<T, N, N>,
+    gamma: &SMatrix<T, N, M>,
+    q: &SMatrix<T, N, N>,
+    r: &SMatrix<T, M, M>,
+    x: &SMatrix<T, N, N>,
+) -> Option<Residual<T, N, M>> {
+    let xg = x * gamma;
+    let den = r + gamma.transpose() * xg;
+    let gxp = xg.transpose() * phi;
+    let gain: SMatrix<T, M, N> = solve(&den, &gxp)?;
+    let ptxp = phi.transpose() * x * phi;
+    let mut res = ptxp - x - gxp.transpose() * gain + q;
+    symmetrise(&mut res);
+    let scale = q.norm() + x.norm() + ptxp.norm();
+    let rel = if scale > T::zero() { res.norm() / scale } else { res.norm() };
+    (all_finite(&gain) && rel.finite()).then_some(Residual { x: *x, gain, res, rel })
+}
+
+/// Solves the Stein equation `D - A^T D A = E` by Smith's doubling,
+/// `D = sum_k (A^T)^k E A^k`: `S <- S + M^T S M`, `M <- M^2`, quadratically convergent for
+/// `rho(A) < 1` (about `log2(1 / (1 - rho))` steps). `None` if it does not converge in 60.
+fn stein<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    e: &SMatrix<T, N, N>,
+) -> Option<SMatrix<T, N, N>> {
+    let mut s = *e;
+    let mut m = *a;
+    for _ in 0..60 {
+        let inc = m.transpose() * s * m;
+        s += inc;
+        m = m * m;
+        if !all_finite(&s) {
+            return None;
+        }
+        if norm1(&inc) <= T::EPSILON * norm1(&s) {
+            return Some(s);
+        }
+    }
+    None
 }
 
 #[cfg(test)]
