@@ -5,12 +5,16 @@
 //!   that no solve is a repeat of the previous one;
 //! - `tick/warm_f64`: the same with Newton-Kleinman refinement from the previous tick's H;
 //! - `tick/frozen_f64`: the law with the design-point gain (no solve);
+//! - `tick/estimating_f64`, `tick/estimating_f32`: the estimating tracker (RK4 step of the
+//!   5-state model, Kalman correction, flat reference with the load estimate, law);
 //! - `closed_loop/vd1_every_tick`: the whole vd1 run (1.82 s of machine time, 3641 ticks,
 //!   18,205 RK4 steps) with the every-tick policy; real time / median = speed-up over real time;
 //! - `closed_loop/vd1_every_tick_logged`: the same run writing its MCAP log (the overhead).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use imm_control::core::control::{Design, GainPolicy, RobustTracker};
+use imm_control::core::control::{
+    Design, EstimatingDesign, EstimatingTracker, GainPolicy, RobustTracker,
+};
 use imm_control::core::plant::{ImmParams, ImmServo};
 use imm_control::core::reference::{FlatSample, vd1};
 use imm_control::core::scalar::Real;
@@ -45,6 +49,27 @@ fn ticks(c: &mut Criterion) {
     bench_tick::<f32>(c, "tick/every_tick_f32", GainPolicy::EveryTick);
     bench_tick::<f64>(c, "tick/warm_f64", GainPolicy::Warm);
     bench_tick::<f64>(c, "tick/frozen_f64", GainPolicy::Frozen);
+    bench_estimating::<f64>(c, "tick/estimating_f64");
+    bench_estimating::<f32>(c, "tick/estimating_f32");
+}
+
+fn bench_estimating<T: Real>(c: &mut Criterion, id: &str) {
+    let model = ImmServo::new(ImmParams::<T>::default()).unwrap();
+    let design = EstimatingDesign::<T>::with_period(T::of_f64(5e-4));
+    let mut t = EstimatingTracker::new(model, design).unwrap();
+    let z = T::zero();
+    let s = FlatSample { y: [T::of_f64(0.05), T::of_f64(0.1), z, z, z] };
+    let r = model.flat_reference(&s);
+    let mut k = 0u32;
+    c.bench_function(id, |b| {
+        b.iter(|| {
+            k = k.wrapping_add(1);
+            let d = T::of_f64(f64::from(k % 64) * 1e-4);
+            let x: SVector<T, 4> = r.x
+                + SVector::from([d, d * T::of_f64(1e4), d * T::of_f64(1e-3), d * T::of_f64(1e-2)]);
+            black_box(t.update(black_box(&x), black_box(&s)))
+        })
+    });
 }
 
 fn closed_loop(c: &mut Criterion) {
@@ -52,6 +77,10 @@ fn closed_loop(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("vd1_every_tick", |b| {
         b.iter(|| black_box(simulate(SimConfig::nominal("vd1", vd1())).unwrap().metrics))
+    });
+    let robust = imm_control::sim::shipped::shipped("robust_vd1").unwrap().unwrap().config;
+    g.bench_function("vd1_estimating", |b| {
+        b.iter(|| black_box(simulate(robust.clone()).unwrap().metrics))
     });
     // the same run with its MCAP log (zstd, flush every 0.1 s): the logging overhead
     let scn = imm_control::sim::shipped::shipped("vd1").unwrap().unwrap();

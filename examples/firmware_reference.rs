@@ -17,7 +17,7 @@ use imm_core::{ImmParams, ImmServo, Real, reference};
 use scenario::{FrozenGain, NoMeter, RunStats};
 
 /// The policies of the firmware, under the same names.
-const POLICIES: &[&str] = &["frozen_gain", "every_tick", "warm"];
+const POLICIES: &[&str] = &["frozen_gain", "every_tick", "warm", "estimating"];
 
 fn run_policy<T: Real>(name: &str) -> Option<RunStats<T>> {
     let plant = ImmServo::new(ImmParams::<T>::default()).ok()?;
@@ -33,6 +33,10 @@ fn run_policy<T: Real>(name: &str) -> Option<RunStats<T>> {
                 _ => imm_core::GainPolicy::Warm,
             };
             let mut c = tracker::tracker(&plant, policy).ok()?;
+            Some(scenario::run(&plant, &profile, &mut c, &mut NoMeter))
+        }
+        "estimating" => {
+            let mut c = tracker::estimating(&plant, scenario::TS).ok()?;
             Some(scenario::run(&plant, &profile, &mut c, &mut NoMeter))
         }
         _ => None,

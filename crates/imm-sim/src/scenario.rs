@@ -2,7 +2,8 @@
 //!
 //! Parsing is strict: an unknown field, a field of the wrong type, or an invalid value is an
 //! error that names the field (for example `plant.kv` or `controller.policy`). Every field is
-//! optional; omitted fields take the defaults of model.md (see `scenarios/README.md`).
+//! optional; omitted fields take the defaults of model.md (table of every field:
+//! `scenarios/README.md`).
 //!
 //! ```toml
 //! name = "vd1"
@@ -151,7 +152,7 @@ pub struct ScenarioFile {
 }
 
 /// `[estimator]` (only with `controller.design = "robust"`): the fields of
-/// [`KalmanDesign`](imm_core::estimate::KalmanDesign).
+/// [`KalmanDesign`].
 #[derive(Clone, Debug, Default, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct EstimatorFile {

@@ -25,6 +25,12 @@ mod scenario;
 #[cfg(feature = "tracker")]
 mod tracker;
 
+/// The estimating design's gains, computed on the host by build.rs (f64 design, f32 values).
+#[cfg(feature = "tracker")]
+mod gains {
+    include!(concat!(env!("OUT_DIR"), "/estimating_gains.rs"));
+}
+
 use core::hint::black_box;
 use cortex_m::peripheral::{SYST, syst::SystClkSource};
 use cortex_m_rt::entry;
@@ -54,6 +60,9 @@ enum Policy {
     /// `RobustTracker`, `GainPolicy::Warm`: Newton-Kleinman refinement of the last solution.
     #[cfg(feature = "tracker")]
     Warm,
+    /// `EstimatingTracker`: Kalman filter of state and load, ZOH (discrete LQR) gain.
+    #[cfg(feature = "tracker")]
+    Estimating,
 }
 
 impl Policy {
@@ -64,13 +73,16 @@ impl Policy {
             Policy::EveryTick => "every_tick",
             #[cfg(feature = "tracker")]
             Policy::Warm => "warm",
+            #[cfg(feature = "tracker")]
+            Policy::Estimating => "estimating",
         }
     }
 }
 
 /// Run in this order.
 #[cfg(feature = "tracker")]
-const POLICIES: &[Policy] = &[Policy::FrozenGain, Policy::EveryTick, Policy::Warm];
+const POLICIES: &[Policy] =
+    &[Policy::FrozenGain, Policy::EveryTick, Policy::Warm, Policy::Estimating];
 /// Run in this order (PLUG IN: the `tracker` feature adds every_tick and warm).
 #[cfg(not(feature = "tracker"))]
 const POLICIES: &[Policy] = &[Policy::FrozenGain];
@@ -108,6 +120,23 @@ fn run_policy(
         #[cfg(feature = "tracker")]
         Policy::Warm => {
             let mut c = tracker(plant, imm_core::GainPolicy::Warm);
+            run_with(plant, profile, &mut c, meter)
+        }
+        #[cfg(feature = "tracker")]
+        Policy::Estimating => {
+            if gains::DESIGN_TS != scenario::TS {
+                hprintln!("estimating gains designed for another ts");
+                exit_with(CHECK_SETUP)
+            }
+            let stored =
+                tracker::estimating_stored(plant, scenario::TS, &gains::GAIN, &gains::KALMAN_GAIN);
+            let mut c = match stored {
+                Ok(c) => c,
+                Err(_) => {
+                    hprintln!("EstimatingTracker::new failed (design rejected)");
+                    exit_with(CHECK_SETUP)
+                }
+            };
             run_with(plant, profile, &mut c, meter)
         }
     }

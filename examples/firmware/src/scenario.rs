@@ -14,7 +14,9 @@
 #![allow(dead_code)]
 
 use core::hint::black_box;
-use imm_core::{FlatReference, ImmServo, Real, VelocityProfile, auto_jacobian, rk4_step};
+use imm_core::{
+    FlatReference, FlatSample, ImmServo, Real, VelocityProfile, auto_jacobian, rk4_step,
+};
 use nalgebra::{SMatrix, SVector};
 
 /// RK4 step of the plant \[s\].
@@ -45,8 +47,15 @@ pub struct TickOutput<T> {
 
 /// A controller as the closed loop sees it: one infallible update per tick.
 pub trait TickController<T: Real> {
-    /// One tick: measured state `x` (SI), reference state and feedforward `r`.
-    fn update(&mut self, x: &SVector<T, 4>, r: &FlatReference<T>) -> TickOutput<T>;
+    /// One tick: measured state `x` (SI), the flat-output sample `s` of the reference and the
+    /// reference state and feedforward `r` computed from it with the nominal model
+    /// (a controller with a load estimate recomputes its own from `s`).
+    fn update(
+        &mut self,
+        x: &SVector<T, 4>,
+        s: &FlatSample<T>,
+        r: &FlatReference<T>,
+    ) -> TickOutput<T>;
 }
 
 /// The frozen-gain baseline `u = sat(u_d - K (x - x_d))` with the constant [`FROZEN_GAIN_SI`].
@@ -73,7 +82,12 @@ impl<T: Real> FrozenGain<T> {
 
 impl<T: Real> TickController<T> for FrozenGain<T> {
     #[inline]
-    fn update(&mut self, x: &SVector<T, 4>, r: &FlatReference<T>) -> TickOutput<T> {
+    fn update(
+        &mut self,
+        x: &SVector<T, 4>,
+        _s: &FlatSample<T>,
+        r: &FlatReference<T>,
+    ) -> TickOutput<T> {
         let v = r.u - (self.k * (x - r.x))[0];
         if !v.finite() {
             // Cannot happen with finite inputs; hold the feedforward (saturated) and report it.
@@ -213,7 +227,7 @@ pub fn run<T: Real, C: TickController<T>, M: Meter>(
             meter.measure(Slot::AutoJacobian, || auto_jacobian(plant, &black_box(x), &u_prev));
         }
         let out = meter.measure(Slot::Controller, || {
-            black_box(&mut *ctrl).update(&black_box(x), &black_box(r))
+            black_box(&mut *ctrl).update(&black_box(x), &black_box(s), &black_box(r))
         });
         let e = x - r.x;
         if !(e.iter().all(|v| v.finite()) && out.u.finite() && r.u.finite()) {

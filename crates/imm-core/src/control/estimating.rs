@@ -152,6 +152,46 @@ impl<T: Real> EstimatingTracker<T> {
         }
         let observer = LoadObserver::new(model, &design.estimator, &base.scale, &x0, ts)
             .map_err(DesignError::Estimator)?;
+        Self::assemble(model, design, observer, gain, margins)
+    }
+
+    /// The tracker from gains designed elsewhere (by [`Self::new`] on a host, stored as
+    /// constants in firmware): feedback `gain` (physical units) and filter gain `kalman_gain`
+    /// ([`LoadObserver::gain`]). Nothing is solved, so the design code (ZOH, DARE) is not
+    /// linked; the margins are reported as NaN.
+    ///
+    /// # Errors
+    /// [`DesignError`] for an invalid base design, period, load bandwidth or gains.
+    pub fn with_gains(
+        model: ImmServo<T>,
+        design: EstimatingDesign<T>,
+        gain: SMatrix<T, 1, 4>,
+        kalman_gain: SMatrix<T, 5, 4>,
+    ) -> Result<Self, DesignError> {
+        let ts = design.ts;
+        if !(ts.finite() && ts > T::zero()) {
+            return Err(DesignError::ControlPeriod);
+        }
+        design.base.validate()?;
+        if !all_finite(&gain) {
+            return Err(DesignError::Sampled(crate::sampled::DareError::NonFinite));
+        }
+        let observer = LoadObserver::with_gain(model, design.estimator.sensors, kalman_gain, ts)
+            .map_err(DesignError::Estimator)?;
+        let nan = T::NAN;
+        let margins = ZohMargins { ts, spectral_radius: nan, gain_low: nan, gain_high: nan };
+        Self::assemble(model, design, observer, gain, margins)
+    }
+
+    fn assemble(
+        model: ImmServo<T>,
+        design: EstimatingDesign<T>,
+        observer: LoadObserver<T>,
+        gain: SMatrix<T, 1, 4>,
+        margins: ZohMargins<T>,
+    ) -> Result<Self, DesignError> {
+        let ts = design.ts;
+        let base = design.base;
         let w = design.load_bandwidth;
         if !(w.finite() && w >= T::zero()) {
             return Err(DesignError::LoadBandwidth);
@@ -281,5 +321,122 @@ impl<T: Real> EstimatingTracker<T> {
     /// Ticks since construction or [`Self::reset`].
     pub fn ticks(&self) -> u64 {
         self.ticks
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::ImmParams;
+    use crate::reference::vd1;
+
+    fn model() -> ImmServo<f64> {
+        ImmServo::new(ImmParams::default()).unwrap()
+    }
+
+    #[test]
+    fn stored_gains_reproduce_the_design() {
+        let d = EstimatingDesign::<f64>::with_period(5e-4);
+        let mut a = EstimatingTracker::new(model(), d).unwrap();
+        let mut b =
+            EstimatingTracker::with_gains(model(), d, *a.gain(), *a.observer().gain()).unwrap();
+        assert!(a.margins().spectral_radius < 1.0 && b.margins().spectral_radius.is_nan());
+        let p = vd1::<f64>();
+        let mut x = model().flat_reference(&p.sample(0.0)).x;
+        for k in 0..200 {
+            let s = p.sample(k as f64 * 5e-4);
+            let (oa, ob) = (a.update(&x, &s), b.update(&x, &s));
+            assert_eq!(
+                (oa.tick.u, oa.estimate, oa.reference),
+                (ob.tick.u, ob.estimate, ob.reference)
+            );
+            x = crate::integrate::rk4_substeps(
+                &model(),
+                &x,
+                &nalgebra::Vector1::new(oa.tick.u),
+                5e-4,
+                5,
+            );
+        }
+    }
+
+    #[test]
+    fn bad_designs_are_named() {
+        let d = EstimatingDesign::<f64>::with_period(0.0);
+        assert_eq!(EstimatingTracker::new(model(), d).unwrap_err(), DesignError::ControlPeriod);
+        let d =
+            EstimatingDesign::<f64> { load_bandwidth: -1.0, ..EstimatingDesign::with_period(5e-4) };
+        assert_eq!(EstimatingTracker::new(model(), d).unwrap_err(), DesignError::LoadBandwidth);
+        let mut d = EstimatingDesign::<f64>::with_period(5e-4);
+        d.estimator.sensors = [true, false, false, false];
+        let e = EstimatingTracker::new(model(), d).unwrap_err();
+        assert_eq!(e.field(), Some("sensors"));
+        let mut d = EstimatingDesign::<f64>::with_period(5e-4);
+        d.base.r = -1.0;
+        assert_eq!(EstimatingTracker::new(model(), d).unwrap_err(), DesignError::R);
+        // the ZOH design needs no rho > rho*: rho is not part of it
+        let mut d = EstimatingDesign::<f64>::with_period(5e-4);
+        d.base.rho = 1.0;
+        assert!(EstimatingTracker::new(model(), d).is_ok());
+        d.sampling = Sampling::Continuous;
+        assert!(matches!(
+            EstimatingTracker::new(model(), d).unwrap_err(),
+            DesignError::RhoBelowCritical { .. }
+        ));
+    }
+
+    #[test]
+    fn non_finite_measurement_coasts_and_never_panics() {
+        let d = EstimatingDesign::<f64>::with_period(5e-4);
+        let mut t = EstimatingTracker::new(model(), d).unwrap();
+        let p = vd1::<f64>();
+        let x = model().flat_reference(&p.sample(0.0)).x;
+        let s = p.sample(0.0);
+        let good = t.update(&x, &s);
+        assert!(good.tick.status.measurement_ok);
+        let bad = t.update(&SVector::<f64, 4>::new(f64::NAN, x[1], x[2], x[3]), &s);
+        assert!(!bad.tick.status.measurement_ok);
+        assert!(bad.tick.u.is_finite() && bad.tick.u >= 0.0 && bad.tick.u <= 3.14);
+        let inf = t.update(&SVector::<f64, 4>::repeat(f64::INFINITY), &s);
+        assert!(inf.tick.u.is_finite());
+    }
+
+    /// In f32 the filter DARE loses the smallest process-noise entries (the position's is
+    /// 5e-14 in scaled units, below f32 resolution next to the others), so its gain differs
+    /// from the f64 design in the position column; it is still a stable filter. Firmware should
+    /// design in f64 (on the host: `examples/firmware/build.rs`) and run the tick in f32,
+    /// which reproduces the f64 tick closely.
+    #[test]
+    fn f32_design_is_stable_and_f32_ticks_follow_f64() {
+        let a =
+            EstimatingTracker::new(model(), EstimatingDesign::<f64>::with_period(5e-4)).unwrap();
+        let m32 = ImmServo::new(ImmParams::<f32>::default()).unwrap();
+        let b = EstimatingTracker::new(m32, EstimatingDesign::<f32>::with_period(5e-4)).unwrap();
+        assert!(b.observer().error_spectral_radius() < 1.0);
+        let (ga, gb) = (a.gain(), b.gain().cast::<f64>());
+        assert!((ga - gb).abs().max() <= 1e-3 * ga.abs().max(), "{ga} vs {gb}");
+        // f64 design, f32 tick
+        let mut c = EstimatingTracker::with_gains(
+            m32,
+            EstimatingDesign::<f32>::with_period(5e-4),
+            a.gain().cast::<f32>(),
+            a.observer().gain().cast::<f32>(),
+        )
+        .unwrap();
+        let mut a = a;
+        let p = vd1::<f64>();
+        let p32 = vd1::<f32>();
+        let mut x = model().flat_reference(&p.sample(0.0)).x;
+        let mut worst = 0.0_f64;
+        for k in 0..400 {
+            let t = k as f64 * 5e-4;
+            let ua = a.update(&x, &p.sample(t)).tick.u;
+            let uc = c.update(&x.cast::<f32>(), &p32.sample(t as f32)).tick.u;
+            worst = worst.max((ua - f64::from(uc)).abs());
+            x = crate::integrate::rk4_substeps(&model(), &x, &nalgebra::Vector1::new(ua), 5e-4, 5);
+        }
+        // u ~ 0.1 .. 1 V; f32 rounding of the state (x2 ~ 3e6 Pa: ulp 0.25 Pa) times the
+        // pressure gain (2e-5 V/Pa) and the filter's amplification stays in the millivolts
+        assert!(worst < 1e-2, "f32 tick differs by {worst} V");
     }
 }

@@ -293,6 +293,43 @@ impl<T: Real> LoadObserver<T> {
         })
     }
 
+    /// A filter with a gain designed elsewhere (for example by [`LoadObserver::new`] on a
+    /// host, stored as constants in firmware), so that the design code need not be linked.
+    /// `error_spectral_radius` and the DARE diagnostics are then NaN / 0.
+    ///
+    /// # Errors
+    /// [`EstimatorError::Sensors`] if no sensor observes the load; [`EstimatorError::DesignPoint`]
+    /// for a non-finite gain or `ts` not finite and > 0.
+    pub fn with_gain(
+        model: ImmServo<T>,
+        sensors: [bool; 4],
+        gain: SMatrix<T, 5, 4>,
+        ts: T,
+    ) -> Result<Self, EstimatorError> {
+        if !(sensors[1] || sensors[2] || sensors[3]) {
+            return Err(EstimatorError::Sensors);
+        }
+        if !(all_finite(&gain) && ts.finite() && ts > T::zero()) {
+            return Err(EstimatorError::DesignPoint);
+        }
+        let mut gain = gain;
+        for (j, measured) in sensors.iter().enumerate() {
+            if !measured {
+                gain.column_mut(j).fill(T::zero());
+            }
+        }
+        Ok(Self {
+            plant: LoadAugmented { axis: model },
+            sensors,
+            gain,
+            z: SVector::zeros(),
+            ts,
+            error_radius: T::NAN,
+            dare_iterations: 0,
+            dare_residual: T::NAN,
+        })
+    }
+
     /// Restarts from the state `x` (SI) with zero load deviation.
     pub fn reset(&mut self, x: &SVector<T, 4>) {
         self.z = SVector::<T, 5>::new(x[0], x[1], x[2], x[3], T::zero());
