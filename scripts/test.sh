@@ -39,5 +39,8 @@ IMM_WRITE_TEST_LOG="$(pwd)/target/release/examples/write_test_log" \
 step "the paper run (the README's main command)"
 cargo run --release -p imm-sim -- paper --out target/paper
 
+step "the robustness report (the paper's design vs the estimating design)"
+cargo run --release -p imm-sim -- robustness
+
 echo
 echo "all checks passed"

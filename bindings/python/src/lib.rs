@@ -9,6 +9,7 @@
 //! | `solve_lqr`, `solve_quadratic`, `solve_hinf`, `min_rho` | the Riccati solvers ([`riccati`]) |
 //! | `ImmServo`, `VelocityProfile`, `RobustTracker` | the plant, the reference and the controller ([`plant`]) |
 //! | `load_scenario_json`, `scenario_text`, `simulate`, `sweep` | scenarios, simulation, Monte Carlo ([`sim`]) |
+//! | `robustness_report` | the paper's design vs the estimating design ([`robustness`]) |
 //!
 //! Errors become the exception classes of `imm_control._errors` ([`errors`]). Long calls
 //! (`n > 8` solves, `min_rho`, `simulate`, `sweep`) release the GIL.
@@ -16,6 +17,7 @@
 pub mod errors;
 pub mod plant;
 pub mod riccati;
+pub mod robustness;
 pub mod sim;
 
 use pyo3::prelude::*;
@@ -31,6 +33,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::scenario_text, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sim::sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(robustness::robustness_report, m)?)?;
     m.add_class::<plant::ImmServo>()?;
     m.add_class::<plant::VelocityProfile>()?;
     m.add_class::<plant::RobustTracker>()?;

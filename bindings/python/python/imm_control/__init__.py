@@ -64,6 +64,8 @@ __all__ = [
     "load_scenario",
     "simulate",
     "sweep",
+    "robustness_report",
+    "RobustnessReport",
     "SimulationResult",
     "SweepResult",
     "METRIC_KEYS",
@@ -511,3 +513,45 @@ def sweep(
         summary=raw,
     )
 
+
+
+@dataclass(frozen=True)
+class RobustnessReport:
+    """The paper's design and the estimating design (Kalman filter of state and load, ZOH
+    gain) side by side on load mismatch, load steps, entrained air, sensor noise and
+    ts = 1 ms: the report of ``imm-sim robustness``."""
+
+    #: One dict per case: ``case``, ``description``, ``ts`` [s], ``target_velocity_rmse``
+    #: [m/s] (or None), and ``paper`` / ``robust`` with ``metrics`` (the keys of
+    #: ``imm-sim run --json``) or ``error``.
+    rows: List[Dict[str, Any]]
+    #: ZOH margins of both designs at 0.5 ms and 1 ms: spectral radii, gain intervals, the
+    #: Kalman filter's error radius.
+    margins: List[Dict[str, Any]]
+    #: Largest ZOH period [s] at which the paper's design-point gain is stable.
+    paper_max_stable_period: Optional[float]
+    #: The formatted tables, as ``imm-sim robustness`` prints them.
+    text: str
+
+    def velocity_rmse(self, case: str, design: str = "robust") -> float:
+        """Velocity RMSE [m/s] of ``design`` (``"robust"`` or ``"paper"``) on ``case``
+        (a shipped scenario name such as ``"robust_noise"``)."""
+        for row in self.rows:
+            if row["case"] == case:
+                m = row[design]["metrics"]
+                if m is None:
+                    raise ImmError(f"{case}: the {design} design was refused: {row[design]['error']}")
+                return float(m["rmse"][3])
+        raise KeyError(case)
+
+
+def robustness_report() -> RobustnessReport:
+    """Runs the robustness report (both designs on every case, in parallel, GIL released)."""
+    text_json, text = _native.robustness_report()
+    d = json.loads(text_json)
+    return RobustnessReport(
+        rows=d["rows"],
+        margins=d["margins"],
+        paper_max_stable_period=d["paper_max_stable_period"],
+        text=text,
+    )
