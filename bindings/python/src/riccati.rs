@@ -10,7 +10,7 @@
 use crate::errors::{Fail, IntoPy, Res, is_input_error, riccati, riccati_dyn};
 use faer::Mat;
 use imm_core::riccati::{MAX_N, Options, RiccatiError, solve_care};
-use imm_sim::riccati_dyn::{DynOptions, solve_care_dyn};
+use imm_sim::riccati_dyn::{DynOptions, real_schur, solve_care_dyn, solve_lyapunov_dyn};
 use nalgebra::SMatrix;
 use numpy::ndarray::Array2;
 use numpy::{PyArray2, PyReadonlyArray2};
@@ -194,10 +194,31 @@ fn fixed(a: &RowMat, s: &RowMat, q: &RowMat) -> Result<Sol, RiccatiError> {
     }
 }
 
-fn dynamic(a: &RowMat, s: &RowMat, q: &RowMat, require_psd: bool) -> Res<Sol> {
-    let opts = DynOptions { require_psd, residual_tol: CANDIDATE_TOL, ..DynOptions::default() };
+/// How much `f64` Newton refinement the faer solver does before the binding polishes.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum FaerRefine {
+    /// The solver's default (guarded Newton steps until the `f64` residual stops falling).
+    Default,
+    /// None: the compensated-residual polishing of [`solve`] refines instead (for
+    /// `n <= POLISH_MAX_N`, where it runs anyway); if it cannot reach [`POLISH_RESIDUAL`],
+    /// [`solve`] repeats the solve with [`FaerRefine::Default`].
+    Deferred,
+}
+
+fn dynamic(a: &RowMat, s: &RowMat, q: &RowMat, require_psd: bool, refine: FaerRefine) -> Res<Sol> {
+    let default = DynOptions { require_psd, residual_tol: CANDIDATE_TOL, ..DynOptions::default() };
+    if refine == FaerRefine::Deferred {
+        let unrefined = DynOptions { max_refinement_steps: 0, ..default };
+        if let Ok(sol) = dynamic_with(a, s, q, &unrefined) {
+            return Ok(sol);
+        }
+    }
+    dynamic_with(a, s, q, &default)
+}
+
+fn dynamic_with(a: &RowMat, s: &RowMat, q: &RowMat, opts: &DynOptions) -> Res<Sol> {
     let sol =
-        solve_care_dyn(a.to_faer().as_ref(), s.to_faer().as_ref(), q.to_faer().as_ref(), &opts)
+        solve_care_dyn(a.to_faer().as_ref(), s.to_faer().as_ref(), q.to_faer().as_ref(), opts)
             .map_err(|e| riccati_dyn(&e))?;
     let dg = sol.diagnostics;
     Ok(Sol {
@@ -223,200 +244,256 @@ pub const POLISH_RCOND: f64 = 1e-5;
 /// (smaller for the same accuracy: 1e-4..1e-6 is common on benign n = 16 problems).
 pub const POLISH_RCOND_FAER: f64 = 1e-7;
 
-/// Largest `n` polished (the symmetric Kronecker system has `n(n+1)/2` unknowns).
+/// Largest `n` polished (the compensated residual costs about `40 n^3` flops per step).
 pub const POLISH_MAX_N: usize = 32;
 
-/// A double-double number `hi + lo` (|lo| <= ulp(hi)/2), for the compensated residual.
+/// Error-free product `a * b = p + e` (`p = fl(a b)`): one FMA where the target has it,
+/// Dekker's splitting (Veltkamp, factor `2^27 + 1`) otherwise. Exact unless `a b` over- or
+/// underflows.
+#[inline(always)]
+fn two_prod(a: f64, b: f64) -> (f64, f64) {
+    let p = a * b;
+    #[cfg(target_feature = "fma")]
+    {
+        (p, a.mul_add(b, -p))
+    }
+    #[cfg(not(target_feature = "fma"))]
+    {
+        const SPLIT: f64 = 134_217_729.0; // 2^27 + 1
+        let split = |v: f64| {
+            let c = SPLIT * v;
+            let hi = c - (c - v);
+            (hi, v - hi)
+        };
+        let (ah, al) = split(a);
+        let (bh, bl) = split(b);
+        (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
+    }
+}
+
+/// Error-free sum `a + b = s + e` (Knuth's TwoSum).
+#[inline(always)]
+fn two_sum(a: f64, b: f64) -> (f64, f64) {
+    let s = a + b;
+    let bb = s - a;
+    (s, (a - (s - bb)) + (b - bb))
+}
+
+/// A compensated accumulator (Ogita-Rump-Oishi `Dot2`): `sum + comp` carries the running sum
+/// as accurately as if it were accumulated in twice the working precision, then rounded.
 #[derive(Clone, Copy, Default)]
-struct Dd {
-    hi: f64,
-    lo: f64,
+struct Acc {
+    sum: f64,
+    comp: f64,
 }
 
-impl Dd {
-    #[inline]
-    fn two_sum(a: f64, b: f64) -> Dd {
-        let s = a + b;
-        let bb = s - a;
-        let e = (a - (s - bb)) + (b - bb);
-        Dd { hi: s, lo: e }
+impl Acc {
+    /// `self + a * b`, the product and the sum error-free.
+    #[inline(always)]
+    fn add_prod(self, a: f64, b: f64) -> Acc {
+        let (p, pe) = two_prod(a, b);
+        let (s, se) = two_sum(self.sum, p);
+        Acc { sum: s, comp: self.comp + (pe + se) }
     }
-    /// `self + a * b` with the product exact (FMA) and the sum compensated.
-    #[inline]
-    fn add_prod(self, a: f64, b: f64) -> Dd {
-        let p = a * b;
-        let pe = a.mul_add(b, -p);
-        let s = Self::two_sum(self.hi, p);
-        let lo = s.lo + self.lo + pe;
-        Self::two_sum(s.hi, lo)
+    /// `self + a * (hi + lo)` for a double-double `hi + lo` (the `a * lo` term is below the
+    /// accumulator's resolution times `eps`, so a rounded product suffices).
+    #[inline(always)]
+    fn add_prod_dd(self, a: f64, hi: f64, lo: f64) -> Acc {
+        let (p, pe) = two_prod(a, hi);
+        let (s, se) = two_sum(self.sum, p);
+        Acc { sum: s, comp: self.comp + (pe + se + a * lo) }
     }
-    /// `self + a * d` for a double-double `d`.
-    #[inline]
-    fn add_prod_dd(self, a: f64, d: Dd) -> Dd {
-        self.add_prod(a, d.hi).add_prod(a, d.lo)
+    /// `self + (hi + lo)` for a double-double `hi + lo`.
+    #[inline(always)]
+    fn add_dd(self, hi: f64, lo: f64) -> Acc {
+        let (s, se) = two_sum(self.sum, hi);
+        Acc { sum: s, comp: self.comp + (se + lo) }
     }
-    #[inline]
-    fn add(self, a: Dd) -> Dd {
-        let s = Self::two_sum(self.hi, a.hi);
-        Self::two_sum(s.hi, s.lo + self.lo + a.lo)
+    /// The double-double value `(hi, lo)`, normalised.
+    #[inline(always)]
+    fn dd(self) -> (f64, f64) {
+        two_sum(self.sum, self.comp)
     }
-    #[inline]
-    fn neg(self) -> Dd {
-        Dd { hi: -self.hi, lo: -self.lo }
-    }
-    #[inline]
+    #[inline(always)]
     fn value(self) -> f64 {
-        self.hi + self.lo
+        self.sum + self.comp
     }
 }
 
-/// The Riccati residual `R(X) = A^T X + X A - X S X + Q`, evaluated in double-double so that
-/// it is accurate even when it is many orders of magnitude below its terms (the data and `X`
-/// are taken as exact), and the relative residual of [`Diagnostics`](imm_core::Diagnostics).
+/// An `n x n` row-major double-double matrix.
+struct DdMat {
+    hi: Vec<f64>,
+    lo: Vec<f64>,
+}
+
+impl DdMat {
+    fn zeros(n: usize) -> Self {
+        Self { hi: vec![0.0; n * n], lo: vec![0.0; n * n] }
+    }
+}
+
+fn exactly_symmetric(m: &RowMat) -> bool {
+    (0..m.r).all(|i| (i + 1..m.c).all(|j| m.at(i, j) == m.at(j, i)))
+}
+
+/// The Riccati residual `R(X) = A^T X + X A - X S X + Q`, evaluated with compensated
+/// (twice-working-precision) dot products, so that it is accurate even when it is many orders
+/// of magnitude below its terms (the data and `X` are taken as exact), and the relative
+/// residual of [`Diagnostics`](imm_core::Diagnostics),
+/// `||R||_F / (||Q||_F + 2 ||A^T X||_F + ||X S X||_F)`.
+///
+/// Each entry is the correctly rounded value of a sum evaluated with error
+/// `O(eps^2 n cond)` relative to its terms (Ogita, Rump and Oishi, *Accurate sum and dot
+/// product*, 2005), i.e. the rounding floor of an `f64` evaluation (about `n eps` times the
+/// terms) is removed. When `X` and `S` are exactly symmetric (the solvers symmetrise `X`; the
+/// binding forms `S` symmetric), `X A = (A^T X)^T` and `X S X` is symmetric, so only `A^T X`
+/// and the upper triangle of `X S X` are computed; otherwise all three products are.
 fn residual(a: &RowMat, s: &RowMat, q: &RowMat, x: &RowMat) -> (f64, RowMat) {
     let n = a.r;
-    let mut sx = vec![Dd::default(); n * n];
-    for i in 0..n {
-        for j in 0..n {
-            let mut v = Dd::default();
+    let sym = exactly_symmetric(x) && exactly_symmetric(s);
+    let mut acc = vec![Acc::default(); n];
+    // `out[i, ..] = sum_k l(i, k) * right[k, j0..]` with compensated accumulation; the
+    // innermost loop runs along the contiguous rows of `right`.
+    let mut product = |out: &mut DdMat, l: &dyn Fn(usize, usize) -> f64, right: &RowMat| {
+        for i in 0..n {
+            let row = &mut acc[..];
+            row.iter_mut().for_each(|v| *v = Acc::default());
             for k in 0..n {
-                v = v.add_prod(s.at(i, k), x.at(k, j));
+                let lik = l(i, k);
+                for (v, &rkj) in row.iter_mut().zip(&right.d[k * n..(k + 1) * n]) {
+                    *v = v.add_prod(lik, rkj);
+                }
             }
-            sx[i * n + j] = v;
+            for (j, v) in row.iter().enumerate() {
+                (out.hi[i * n + j], out.lo[i * n + j]) = v.dd();
+            }
+        }
+    };
+    let mut sx = DdMat::zeros(n);
+    product(&mut sx, &|i, k| s.at(i, k), x);
+    let mut atx = DdMat::zeros(n);
+    product(&mut atx, &|i, k| a.at(k, i), x);
+    let mut xa = DdMat::zeros(n);
+    if sym {
+        // X A = X^T A = (A^T X)^T.
+        for i in 0..n {
+            for j in 0..n {
+                xa.hi[i * n + j] = atx.hi[j * n + i];
+                xa.lo[i * n + j] = atx.lo[j * n + i];
+            }
+        }
+    } else {
+        product(&mut xa, &|i, k| x.at(i, k), a);
+    }
+    // X S X = X (S X) with S X in double-double; only the upper triangle when symmetric.
+    let mut xsx = DdMat::zeros(n);
+    for i in 0..n {
+        let j0 = if sym { i } else { 0 };
+        let row = &mut acc[j0..];
+        row.iter_mut().for_each(|v| *v = Acc::default());
+        for k in 0..n {
+            let xik = x.at(i, k);
+            let hi = &sx.hi[k * n + j0..(k + 1) * n];
+            let lo = &sx.lo[k * n + j0..(k + 1) * n];
+            for ((v, &h), &l) in row.iter_mut().zip(hi).zip(lo) {
+                *v = v.add_prod_dd(xik, h, l);
+            }
+        }
+        for (jj, v) in row.iter().enumerate() {
+            let (j, (h, l)) = (j0 + jj, v.dd());
+            (xsx.hi[i * n + j], xsx.lo[i * n + j]) = (h, l);
+            if sym {
+                (xsx.hi[j * n + i], xsx.lo[j * n + i]) = (h, l);
+            }
         }
     }
+    // R = A^T X + X A - X S X + Q, summed from the double-double terms.
     let mut r = RowMat::zeros(n, n);
     let (mut nr, mut nq, mut na, mut nx) = (0.0, 0.0, 0.0, 0.0);
     for i in 0..n {
         for j in 0..n {
-            let mut atx = Dd::default();
-            let mut xa = Dd::default();
-            let mut xsx = Dd::default();
-            for k in 0..n {
-                atx = atx.add_prod(a.at(k, i), x.at(k, j));
-                xa = xa.add_prod(x.at(i, k), a.at(k, j));
-                xsx = xsx.add_prod_dd(x.at(i, k), sx[k * n + j]);
-            }
-            let v = atx.add(xa).add(xsx.neg()).add(Dd { hi: q.at(i, j), lo: 0.0 }).value();
+            let k = i * n + j;
+            let v = Acc::default()
+                .add_dd(atx.hi[k], atx.lo[k])
+                .add_dd(xa.hi[k], xa.lo[k])
+                .add_dd(-xsx.hi[k], -xsx.lo[k])
+                .add_dd(q.at(i, j), 0.0)
+                .value();
             *r.at_mut(i, j) = v;
             nr += v * v;
             nq += q.at(i, j) * q.at(i, j);
-            na += atx.value() * atx.value();
-            nx += xsx.value() * xsx.value();
+            na += atx.hi[k] * atx.hi[k];
+            nx += xsx.hi[k] * xsx.hi[k];
         }
     }
     let den = nq.sqrt() + 2.0 * na.sqrt() + nx.sqrt();
     (if den > 0.0 { nr.sqrt() / den } else { nr.sqrt() }, r)
 }
 
-/// Solves `F^T D + D F = C` (C symmetric) by the symmetric Kronecker (vech) system with LU.
-fn lyapunov(f: &RowMat, c: &RowMat) -> Option<RowMat> {
-    let n = f.r;
-    let idx = |i: usize, j: usize| {
-        let (i, j) = if i <= j { (i, j) } else { (j, i) };
-        i * n - i * (i + 1) / 2 + j
-    };
-    let p = n * (n + 1) / 2;
-    let mut k = RowMat::zeros(p, p);
-    let mut rhs = vec![0.0; p];
-    for i in 0..n {
-        for j in i..n {
-            let row = idx(i, j);
-            rhs[row] = c.at(i, j);
-            for t in 0..n {
-                *k.at_mut(row, idx(t, j)) += f.at(t, i);
-                *k.at_mut(row, idx(i, t)) += f.at(t, j);
-            }
-        }
-    }
-    // LU with partial pivoting.
-    for col in 0..p {
-        let piv = (col..p).max_by(|&x, &y| k.at(x, col).abs().total_cmp(&k.at(y, col).abs()))?;
-        if !(k.at(piv, col).abs() > 0.0) {
-            return None;
-        }
-        if piv != col {
-            for j in 0..p {
-                k.d.swap(col * p + j, piv * p + j);
-            }
-            rhs.swap(col, piv);
-        }
-        let d = k.at(col, col);
-        for i in col + 1..p {
-            let m = k.at(i, col) / d;
-            if m != 0.0 {
-                for j in col + 1..p {
-                    let v = k.at(col, j);
-                    *k.at_mut(i, j) -= m * v;
-                }
-                rhs[i] -= m * rhs[col];
-            }
-        }
-    }
-    for i in (0..p).rev() {
-        let mut v = rhs[i];
-        for j in i + 1..p {
-            v -= k.at(i, j) * rhs[j];
-        }
-        rhs[i] = v / k.at(i, i);
-    }
-    let mut out = RowMat::zeros(n, n);
-    for i in 0..n {
-        for j in 0..n {
-            *out.at_mut(i, j) = rhs[idx(i, j)];
-        }
-    }
-    if out.d.iter().all(|v| v.is_finite()) { Some(out) } else { None }
-}
-
 fn fro(m: &RowMat) -> f64 {
     m.d.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
 
-/// Newton-Kleinman polishing of a verified solution whose `X1` was ill-conditioned: steps are
-/// taken while the correction shrinks (quadratic convergence), not while the rounding-level
-/// residual happens to fall. The result replaces `sol.x` only if the total change is small
-/// (`<= 1e-4` relative), its residual is within [`RESIDUAL_TOL`] and `A - S X` is still
-/// Hurwitz (by the eigenvalues, computed with faer).
-fn polish(a: &RowMat, s: &RowMat, q: &RowMat, sol: &mut Sol) {
+/// Polishing stops once a Newton correction is this small relative to `X` (a few units of
+/// round-off: the next one would only move the last bits).
+const POLISH_STEP_ROUNDOFF: f64 = 4.0 * f64::EPSILON;
+
+/// Largest number of polishing Newton steps (convergence is quadratic; two or three suffice).
+const POLISH_MAX_STEPS: usize = 6;
+
+/// A polished candidate is kept only if it moved `X` by at most this (relative, Frobenius):
+/// polishing corrects the `eps / rcond` error of an accepted solution, never a wrong one.
+const POLISH_MAX_CHANGE: f64 = 1e-4;
+
+/// `A - S X` (row-major, `f64`) as a faer matrix.
+fn closed_loop(a: &RowMat, s: &RowMat, x: &RowMat) -> Mat<f64> {
     let n = a.r;
-    if n > POLISH_MAX_N {
-        return;
-    }
+    Mat::from_fn(n, n, |i, j| {
+        let mut v = a.at(i, j);
+        for k in 0..n {
+            v -= s.at(i, k) * x.at(k, j);
+        }
+        v
+    })
+}
+
+/// Newton-Kleinman polishing of a verified solution `sol` whose compensated residual is
+/// `(res, r)`: each step solves `(A - S X)^T D + D (A - S X) = -R(X)` by Bartels-Stewart
+/// ([`solve_lyapunov_dyn`], `O(n^3)`) with the compensated residual `R(X)`, so the correction
+/// sees errors below the `f64` rounding floor of the residual. Steps are taken while the
+/// correction shrinks (quadratic convergence), not while the rounding-level residual happens to
+/// fall, and stop once it is below [`POLISH_STEP_ROUNDOFF`]. The result replaces `sol.x` only if
+/// the total change is at most [`POLISH_MAX_CHANGE`], its compensated residual is within
+/// [`RESIDUAL_TOL`], and `A - S X` is still Hurwitz (by the eigenvalues
+/// of its real Schur form). Returns the compensated residual of the returned `sol.x`.
+fn polish(a: &RowMat, s: &RowMat, q: &RowMat, sol: &mut Sol, res: f64, r: RowMat) -> f64 {
+    let n = a.r;
     let mut x = sol.x.clone();
+    let (mut res_x, mut r) = (res, r);
     let mut prev = f64::INFINITY;
     let mut steps = 0;
-    for _ in 0..6 {
-        let (_, r) = residual(a, s, q, &x);
-        let mut ac = a.clone();
-        for i in 0..n {
-            for j in 0..n {
-                let mut v = 0.0;
-                for k in 0..n {
-                    v += s.at(i, k) * x.at(k, j);
-                }
-                *ac.at_mut(i, j) -= v;
-            }
-        }
-        let neg = RowMat { r: n, c: n, d: r.d.iter().map(|v| -v).collect() };
-        let Some(d) = lyapunov(&ac, &neg) else { break };
-        let dn = fro(&d) / fro(&x).max(f64::MIN_POSITIVE);
+    for _ in 0..POLISH_MAX_STEPS {
+        let ac = closed_loop(a, s, &x);
+        let neg = Mat::from_fn(n, n, |i, j| -r.at(i, j));
+        let Some(d) = solve_lyapunov_dyn(ac.as_ref(), neg.as_ref()) else { break };
+        let dn = d.norm_l2() / fro(&x).max(f64::MIN_POSITIVE);
         if !dn.is_finite() || (steps > 0 && dn > 0.5 * prev) {
             break;
         }
         for i in 0..n {
             for j in 0..n {
-                *x.at_mut(i, j) += 0.5 * (d.at(i, j) + d.at(j, i));
+                *x.at_mut(i, j) += 0.5 * (d[(i, j)] + d[(j, i)]);
             }
         }
         steps += 1;
         prev = dn;
-        if dn <= 4.0 * f64::EPSILON {
+        (res_x, r) = residual(a, s, q, &x);
+        if dn <= POLISH_STEP_ROUNDOFF {
             break;
         }
     }
     if steps == 0 {
-        return;
+        return res;
     }
     let change: f64 = {
         let mut dx = x.clone();
@@ -425,44 +502,81 @@ fn polish(a: &RowMat, s: &RowMat, q: &RowMat, sol: &mut Sol) {
         }
         fro(&dx) / fro(&sol.x).max(f64::MIN_POSITIVE)
     };
-    if !(change <= 1e-4) {
-        return;
+    if !(change <= POLISH_MAX_CHANGE)
+        || !(res_x <= RESIDUAL_TOL)
+        || !(res_x <= res.max(RESIDUAL_TOL))
+    {
+        return res;
     }
-    let (res, _) = residual(a, s, q, &x);
-    if !(res <= RESIDUAL_TOL) {
-        return;
-    }
-    let ac = Mat::from_fn(n, n, |i, j| {
-        let mut v = a.at(i, j);
-        for k in 0..n {
-            v -= s.at(i, k) * x.at(k, j);
-        }
-        v
-    });
-    let Ok(ev) = ac.eigenvalues() else { return };
+    let ac = closed_loop(a, s, &x);
+    let ev = match real_schur(ac.as_ref()) {
+        Some(sch) => sch.eigenvalues(),
+        None => match ac.eigenvalues() {
+            Ok(ev) => ev,
+            Err(_) => return res,
+        },
+    };
     let max_re = ev.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
     if !(max_re < 0.0) {
-        return;
+        return res;
     }
     sol.x = x;
-    sol.residual = res;
     sol.refinement_steps += steps;
     sol.max_re_closed_loop = max_re;
     sol.eigenvalues = ev.iter().map(|z| (z.re, z.im)).collect();
+    res_x
 }
 
 /// Solves `A^T X + X A - X S X + Q = 0` for the verified stabilising `X`: the fixed-size core
 /// for `n <= 8` (faer if the core reports a numerical failure), faer for `n > 8`.
 /// `require_psd` is passed to the faer path (the core never checks the sign of `X`).
+///
+/// For `n <= POLISH_MAX_N` the compensated residual of the candidate is computed once (for the
+/// faer path always: its own `f64` residual carries the rounding floor of an `f64` evaluation,
+/// which at `n = 16` is often above [`POLISH_RESIDUAL`] for an `X` that is accurate; for the
+/// fixed path when its residual is above [`POLISH_RESIDUAL`] or `X1` was ill-conditioned), the
+/// candidate is polished if that residual is above [`POLISH_RESIDUAL`] or `rcond_x1` is below
+/// the path's threshold, and the returned residual is always a compensated one when it was
+/// computed. There the faer solver's own `f64` refinement is deferred ([`FaerRefine::Deferred`]):
+/// the polishing, driven by the compensated residual, refines the eigenvector solution directly,
+/// and only if it cannot reach [`POLISH_RESIDUAL`] is the solve repeated with the solver's
+/// refinement and polished again (the better of the two is kept). An `X` whose residual exceeds
+/// [`RESIDUAL_TOL`] is never returned.
 pub fn solve(a: &RowMat, s: &RowMat, q: &RowMat, require_psd: bool) -> Res<Sol> {
-    let mut sol = solve_unpolished(a, s, q, require_psd)?;
-    if a.r <= POLISH_MAX_N {
-        let rc = if sol.solver == "fixed" { POLISH_RCOND } else { POLISH_RCOND_FAER };
-        if sol.rcond_x1 < rc || !(sol.residual <= POLISH_RESIDUAL) {
-            polish(a, s, q, &mut sol);
-            sol.residual = residual(a, s, q, &sol.x).0;
+    if a.r > POLISH_MAX_N {
+        return checked(solve_unpolished(a, s, q, require_psd, FaerRefine::Default)?);
+    }
+    let sol = polished(a, s, q, solve_unpolished(a, s, q, require_psd, FaerRefine::Deferred)?);
+    if sol.solver == "faer" && !(sol.residual <= POLISH_RESIDUAL) {
+        // Polishing from the unrefined eigenvector solution fell short: the solver's own
+        // refinement first, then polishing, exactly as without the deferral.
+        if let Ok(again) = solve_unpolished(a, s, q, require_psd, FaerRefine::Default) {
+            let again = polished(a, s, q, again);
+            if again.residual <= sol.residual || !(sol.residual <= RESIDUAL_TOL) {
+                return checked(again);
+            }
         }
     }
+    checked(sol)
+}
+
+/// The compensated residual and, if needed, the polishing of a candidate (`n <= POLISH_MAX_N`).
+fn polished(a: &RowMat, s: &RowMat, q: &RowMat, mut sol: Sol) -> Sol {
+    let fixed_path = sol.solver == "fixed";
+    let rc = if fixed_path { POLISH_RCOND } else { POLISH_RCOND_FAER };
+    let ill = sol.rcond_x1 < rc;
+    if !fixed_path || ill || !(sol.residual <= POLISH_RESIDUAL) {
+        let (res, r) = residual(a, s, q, &sol.x);
+        sol.residual = res;
+        if ill || !(res <= POLISH_RESIDUAL) {
+            sol.residual = polish(a, s, q, &mut sol, res, r);
+        }
+    }
+    sol
+}
+
+/// Refuses a solution whose residual exceeds [`RESIDUAL_TOL`].
+fn checked(sol: Sol) -> Res<Sol> {
     if !(sol.residual <= RESIDUAL_TOL) {
         return Err(Fail::new(
             "ResidualTooLargeError",
@@ -473,13 +587,19 @@ pub fn solve(a: &RowMat, s: &RowMat, q: &RowMat, require_psd: bool) -> Res<Sol> 
     Ok(sol)
 }
 
-fn solve_unpolished(a: &RowMat, s: &RowMat, q: &RowMat, require_psd: bool) -> Res<Sol> {
+fn solve_unpolished(
+    a: &RowMat,
+    s: &RowMat,
+    q: &RowMat,
+    require_psd: bool,
+    refine: FaerRefine,
+) -> Res<Sol> {
     if a.r <= MAX_N {
         match fixed(a, s, q) {
             Ok(sol) => return Ok(sol),
             Err(e) if is_input_error(&e) => return Err(riccati(&e)),
             Err(e) => {
-                return match dynamic(a, s, q, require_psd) {
+                return match dynamic(a, s, q, require_psd, refine) {
                     Ok(mut sol) => {
                         sol.fallback_reason = Some(format!("fixed-size solver: {e}"));
                         Ok(sol)
@@ -494,7 +614,7 @@ fn solve_unpolished(a: &RowMat, s: &RowMat, q: &RowMat, require_psd: bool) -> Re
             }
         }
     }
-    dynamic(a, s, q, require_psd)
+    dynamic(a, s, q, require_psd, refine)
 }
 
 fn check_finite(m: &RowMat, name: &str) -> Res<()> {

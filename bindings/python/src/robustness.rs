@@ -10,8 +10,7 @@ use pyo3::prelude::*;
 pub fn robustness_report(py: Python<'_>) -> PyResult<(String, String)> {
     let run = || -> Res<(String, String)> {
         let r = run_robustness().map_err(|e| Fail::new("ImmError", e.to_string()))?;
-        let json =
-            serde_json::to_string(&r).map_err(|e| Fail::new("ImmError", e.to_string()))?;
+        let json = serde_json::to_string(&r).map_err(|e| Fail::new("ImmError", e.to_string()))?;
         Ok((json, format_robustness(&r)))
     };
     py.detach(run).py_err(py)

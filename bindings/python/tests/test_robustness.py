@@ -60,6 +60,9 @@ def test_simulate_robust_dict_matches_cli(imm_sim_bin: Path) -> None:
     res = ic.simulate(d)
     assert np.allclose(res.metrics["rmse"], cli["rmse"], rtol=1e-12, atol=0.0)
     assert np.all((res.u >= 0.0) & (res.u <= 3.14))
+    # at rest at the end the load estimate is the load the model misses (20 kN - 9.3 kN)
+    assert abs(res.load_estimate[-1] - 10.7e3) < 0.01 * 10.7e3
+    assert np.all(np.isnan(ic.simulate(SCENARIOS / "vd1.toml").load_estimate))
 
 
 def test_estimator_fields_are_named() -> None:

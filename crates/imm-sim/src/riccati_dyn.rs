@@ -26,10 +26,14 @@
 //!    partially pivoted LU; undo the balancing and symmetrise.
 //! 5. Guarded Newton-Kleinman (defect-correction) refinement: with `Ak = A - S Xk` solve the
 //!    Lyapunov equation `Ak^T D + D Ak = -R(Xk)`, `R` the Riccati residual, and keep
-//!    `X + D` only if the residual falls. The Lyapunov equation is solved exactly by a
-//!    symmetric Kronecker (vech) system with faer's LU for `n <= KRON_MAX_N`, and by
-//!    diagonalisation of `Ak` for larger `n` (the residual guard then protects the result).
-//! 6. Verify: finite `X`, closed-loop eigenvalues of `A - S X` strictly stable, relative residual
+//!    `X + D` only if the residual falls. The Lyapunov equation is solved by Bartels-Stewart
+//!    ([`lyapunov_schur`]): a real Schur form `Ak = Z T Z^T` ([`real_schur`]: Householder
+//!    Hessenberg reduction and Francis double-shift QR, computed here since faer 0.24 exposes
+//!    no public real Schur form), then the quasi-triangular back-substitution with `1 x 1` and
+//!    `2 x 2` blocks; `O(n^3)` for every `n`. The Schur form of the final closed loop also
+//!    supplies its eigenvalues for step 6.
+//! 6. Verify: finite `X`, closed-loop eigenvalues of `A - S X` strictly stable (from its real
+//!    Schur form; faer's eigenvalues if that iteration failed), relative residual
 //!    below [`DynOptions::residual_tol`], and (by default) `X >= 0` within a tolerance.
 //!
 //! # Accuracy
@@ -82,11 +86,6 @@ pub const DEFAULT_REFINEMENT_STEPS: usize = 4;
 /// Refinement stops once the relative residual is below this: a few units of round-off, where
 /// a further Newton step cannot reduce the computed residual.
 pub const REFINED_ENOUGH: f64 = 16.0 * f64::EPSILON;
-
-/// Largest `n` for which the refinement's Lyapunov equation is solved by the exact symmetric
-/// Kronecker system (`n(n+1)/2` unknowns, `O(n^6)` flops: about `6e9` at `n = 64`). Larger
-/// problems use diagonalisation of the closed-loop matrix.
-pub const KRON_MAX_N: usize = 64;
 
 /// Maximum number of balancing sweeps (Parlett-Reinsch converges in a handful).
 const MAX_BALANCE_SWEEPS: usize = 100;
@@ -514,26 +513,10 @@ fn rel_of(r: &Mat<f64>, denom: f64) -> f64 {
     }
 }
 
-#[inline]
-fn vech_index(i: usize, j: usize, n: usize) -> usize {
-    let (i, j) = if i <= j { (i, j) } else { (j, i) };
-    // Upper triangle packed by rows: row i starts at sum_{k<i} (n - k) = i n - i (i - 1) / 2.
-    i * n - i * i.saturating_sub(1) / 2 + j - i
-}
-
-/// Solves the Lyapunov equation `F^T D + D F = C` (`C` symmetric) for symmetric `D`.
-///
-/// `n <= KRON_MAX_N`: exact symmetric Kronecker system with partially pivoted LU; otherwise
-/// diagonalisation `F = V diag(lambda) V^-1`, accurate when `V` is well conditioned. Returns
-/// `None` when the result is not finite.
-pub(crate) fn lyapunov_sym(f: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Option<Mat<f64>> {
-    let n = f.nrows();
-    let mut d = if n <= KRON_MAX_N { lyapunov_kron(f, c) } else { lyapunov_eig(f, c)? };
-    symmetrise(&mut d);
-    all_finite(d.as_ref()).then_some(d)
-}
-
-pub(crate) fn lyapunov_kron(f: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Mat<f64> {
+/// Test oracle: solves `F^T D + D F = C` exactly by the symmetric Kronecker (vech) system
+/// (`n(n+1)/2` unknowns, faer's partially pivoted LU, `O(n^6)`).
+#[cfg(test)]
+fn lyapunov_kron(f: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Mat<f64> {
     let n = f.nrows();
     let m = n * (n + 1) / 2;
     let mut k = Mat::<f64>::zeros(m, m);
@@ -553,18 +536,572 @@ pub(crate) fn lyapunov_kron(f: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Mat<f64> 
     Mat::from_fn(n, n, |i, j| sol[(vech_index(i, j, n), 0)])
 }
 
-fn lyapunov_eig(f: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Option<Mat<f64>> {
-    let n = f.nrows();
-    let eig = f.eigen().ok()?;
-    let v = eig.U();
-    let lam = eig.S().column_vector();
-    let cc = Mat::from_fn(n, n, |i, j| c64::new(c[(i, j)], 0.0));
-    // F^T = V^-T L V^T. With D = V^-T Y V^-1:  L Y + Y L = V^T C V.
-    let g = v.transpose() * (&cc * v);
-    let y = Mat::from_fn(n, n, |i, j| g[(i, j)] / (lam[i] + lam[j]));
-    let vinv = v.partial_piv_lu().inverse();
-    let d = vinv.transpose() * (&y * &vinv);
-    Some(Mat::from_fn(n, n, |i, j| d[(i, j)].re))
+#[cfg(test)]
+#[inline]
+fn vech_index(i: usize, j: usize, n: usize) -> usize {
+    let (i, j) = if i <= j { (i, j) } else { (j, i) };
+    // Upper triangle packed by rows: row i starts at sum_{k<i} (n - k) = i n - i (i - 1) / 2.
+    i * n - i * i.saturating_sub(1) / 2 + j - i
+}
+
+/// Largest number of Francis double-shift iterations per eigenvalue in [`real_schur`]
+/// (LAPACK's `dlahqr` allows 30 per eigenvalue; EISPACK's `hqr2` 30 in total per eigenvalue,
+/// with exceptional shifts at iterations 10 and 30).
+const SCHUR_ITERS_PER_EIGENVALUE: usize = 40;
+
+/// A real Schur decomposition `F = Z T Z^T`: `Z` orthogonal, `T` upper quasi-triangular with
+/// `1 x 1` blocks (real eigenvalues) and `2 x 2` blocks (complex-conjugate pairs) on its
+/// diagonal; the entries below the block diagonal are exactly zero.
+#[derive(Clone, Debug)]
+pub struct RealSchur {
+    /// The quasi-triangular factor `T`.
+    pub t: Mat<f64>,
+    /// The orthogonal factor `Z`.
+    pub z: Mat<f64>,
+    /// Start indices of the diagonal blocks, in increasing order (a block ends where the next
+    /// starts, the last one at `n`).
+    pub blocks: Vec<usize>,
+}
+
+impl RealSchur {
+    /// Size of the diagonal block starting at `blocks[b]`.
+    fn block_len(&self, b: usize) -> usize {
+        self.blocks.get(b + 1).copied().unwrap_or(self.t.nrows()) - self.blocks[b]
+    }
+
+    /// The eigenvalues, read off the diagonal blocks (a `2 x 2` block `[[a, b], [c, d]]` gives
+    /// `(a + d)/2 +- sqrt(((a - d)/2)^2 + b c)`).
+    pub fn eigenvalues(&self) -> Vec<c64> {
+        let t = &self.t;
+        let mut out = Vec::with_capacity(t.nrows());
+        for b in 0..self.blocks.len() {
+            let k = self.blocks[b];
+            if self.block_len(b) == 1 {
+                out.push(c64::new(t[(k, k)], 0.0));
+                continue;
+            }
+            let (a11, a12, a21, a22) = (t[(k, k)], t[(k, k + 1)], t[(k + 1, k)], t[(k + 1, k + 1)]);
+            let mean = 0.5 * (a11 + a22);
+            let p = 0.5 * (a11 - a22);
+            let disc = p * p + a12 * a21;
+            if disc < 0.0 {
+                let im = (-disc).sqrt();
+                out.push(c64::new(mean, im));
+                out.push(c64::new(mean, -im));
+            } else {
+                let r = disc.sqrt();
+                out.push(c64::new(mean + r, 0.0));
+                out.push(c64::new(mean - r, 0.0));
+            }
+        }
+        out
+    }
+}
+
+/// Column-major dense square work matrix for the unblocked kernels below.
+struct Work {
+    n: usize,
+    d: Vec<f64>,
+}
+
+impl Work {
+    #[inline]
+    fn get(&self, i: usize, j: usize) -> f64 {
+        self.d[i + j * self.n]
+    }
+    #[inline]
+    fn set(&mut self, i: usize, j: usize, v: f64) {
+        self.d[i + j * self.n] = v;
+    }
+    fn to_mat(&self) -> Mat<f64> {
+        Mat::from_fn(self.n, self.n, |i, j| self.get(i, j))
+    }
+}
+
+/// Real Schur decomposition `F = Z T Z^T` of a square matrix (faer 0.24 has no public real
+/// Schur form, so it is computed here).
+///
+/// Algorithm: Householder reduction to upper Hessenberg form with the transformations
+/// accumulated in `Z` (EISPACK `orthes`/`ortran`), then the Francis implicit double-shift QR
+/// iteration with Wilkinson's and MATLAB's exceptional shifts (EISPACK `hqr2`, as in JAMA),
+/// deflating on negligible subdiagonal entries (`|h_{l,l-1}| < eps (|h_{l-1,l-1}| + |h_ll|)`),
+/// with `2 x 2` blocks of real eigenvalues split by a rotation. Both phases apply only
+/// orthogonal transformations, so the computed factors are backward stable:
+/// `Z T Z^T = F + E` with `||E|| = O(n eps ||F||)` and `Z^T Z = I + O(n eps)`. Cost about
+/// `25 n^3` flops.
+///
+/// Returns `None` if `F` is not square, contains NaN or infinities, or the iteration did not
+/// converge within [`SCHUR_ITERS_PER_EIGENVALUE`] iterations per eigenvalue.
+pub fn real_schur(f: MatRef<'_, f64>) -> Option<RealSchur> {
+    let nn = f.nrows();
+    if f.ncols() != nn || !all_finite(f) {
+        return None;
+    }
+    let mut h = Work { n: nn, d: vec![0.0; nn * nn] };
+    for j in 0..nn {
+        for i in 0..nn {
+            h.set(i, j, f[(i, j)]);
+        }
+    }
+    let mut v = Work { n: nn, d: vec![0.0; nn * nn] };
+    for i in 0..nn {
+        v.set(i, i, 1.0);
+    }
+    if nn == 0 {
+        return Some(RealSchur { t: Mat::zeros(0, 0), z: Mat::zeros(0, 0), blocks: Vec::new() });
+    }
+    hessenberg(&mut h, &mut v);
+    let mut is_block = vec![false; nn];
+    francis_qr(&mut h, &mut v, &mut is_block)?;
+    // Clean T: zero below the block diagonal.
+    for j in 0..nn {
+        for i in j + 1..nn {
+            if !(i == j + 1 && is_block[j]) {
+                h.set(i, j, 0.0);
+            }
+        }
+    }
+    let mut blocks = Vec::with_capacity(nn);
+    let mut k = 0;
+    while k < nn {
+        blocks.push(k);
+        k += if is_block[k] { 2 } else { 1 };
+    }
+    let (t, z) = (h.to_mat(), v.to_mat());
+    (all_finite(t.as_ref()) && all_finite(z.as_ref())).then_some(RealSchur { t, z, blocks })
+}
+
+/// Householder reduction of `h` to upper Hessenberg form, `v <- v Q` (EISPACK `orthes` and
+/// `ortran`); the entries below the subdiagonal are set to zero.
+fn hessenberg(h: &mut Work, v: &mut Work) {
+    let n = h.n;
+    if n < 3 {
+        return;
+    }
+    let high = n - 1;
+    let mut ort = vec![0.0; n];
+    for m in 1..high {
+        let scale: f64 = (m..=high).map(|i| h.get(i, m - 1).abs()).sum();
+        if scale == 0.0 {
+            continue;
+        }
+        let mut hh = 0.0;
+        for i in (m..=high).rev() {
+            ort[i] = h.get(i, m - 1) / scale;
+            hh += ort[i] * ort[i];
+        }
+        let mut g = hh.sqrt();
+        if ort[m] > 0.0 {
+            g = -g;
+        }
+        hh -= ort[m] * g;
+        ort[m] -= g;
+        // H = (I - u u^T / hh) H (I - u u^T / hh).
+        for j in m..n {
+            let mut f = 0.0;
+            for i in (m..=high).rev() {
+                f += ort[i] * h.get(i, j);
+            }
+            f /= hh;
+            for i in m..=high {
+                h.set(i, j, h.get(i, j) - f * ort[i]);
+            }
+        }
+        for i in 0..=high {
+            let mut f = 0.0;
+            for j in (m..=high).rev() {
+                f += ort[j] * h.get(i, j);
+            }
+            f /= hh;
+            for j in m..=high {
+                h.set(i, j, h.get(i, j) - f * ort[j]);
+            }
+        }
+        // Column m - 1 is not touched by the two updates: below the subdiagonal it keeps the
+        // unscaled Householder vector, used by the accumulation below.
+        ort[m] *= scale;
+        h.set(m, m - 1, scale * g);
+    }
+    // Accumulate V = Q (EISPACK ortran), backwards.
+    for m in (1..high).rev() {
+        let hm = h.get(m, m - 1);
+        if hm == 0.0 {
+            continue;
+        }
+        // u = (ort[m], h(m+1, m-1), .., h(high, m-1)) and u^T u / 2 = -ort[m] h(m, m-1).
+        for i in m + 1..=high {
+            ort[i] = h.get(i, m - 1);
+        }
+        for j in m..=high {
+            let mut g = 0.0;
+            for i in m..=high {
+                g += ort[i] * v.get(i, j);
+            }
+            // Double division avoids a possible underflow.
+            g = (g / ort[m]) / hm;
+            for i in m..=high {
+                v.set(i, j, v.get(i, j) + g * ort[i]);
+            }
+        }
+    }
+    for j in 0..n {
+        for i in j + 2..n {
+            h.set(i, j, 0.0);
+        }
+    }
+}
+
+/// Francis double-shift QR iteration on the upper Hessenberg `h` (EISPACK `hqr2`, Schur part),
+/// accumulating into `v`; marks in `is_block` the first index of each `2 x 2` block of a
+/// complex-conjugate pair. Returns `None` if the iteration does not converge.
+fn francis_qr(h: &mut Work, v: &mut Work, is_block: &mut [bool]) -> Option<()> {
+    let nn = h.n;
+    let eps = f64::EPSILON;
+    let mut exshift = 0.0;
+    let mut norm = 0.0;
+    for i in 0..nn {
+        for j in i.saturating_sub(1)..nn {
+            norm += h.get(i, j).abs();
+        }
+    }
+    if norm == 0.0 {
+        return Some(());
+    }
+    let max_iter = SCHUR_ITERS_PER_EIGENVALUE * nn;
+    let mut total_iter = 0;
+    let mut iter = 0;
+    // `n` is the last unconverged row, signed so that deflating the top 2 x 2 ends the loop.
+    let mut n = nn as isize - 1;
+    while n >= 0 {
+        let nu = n as usize;
+        // Look for a single small subdiagonal element.
+        let mut l = nu;
+        while l > 0 {
+            let mut s = h.get(l - 1, l - 1).abs() + h.get(l, l).abs();
+            if s == 0.0 {
+                s = norm;
+            }
+            if h.get(l, l - 1).abs() <= eps * s {
+                break;
+            }
+            l -= 1;
+        }
+        if l == nu {
+            // One root.
+            h.set(nu, nu, h.get(nu, nu) + exshift);
+            if nu > 0 {
+                h.set(nu, nu - 1, 0.0);
+            }
+            n -= 1;
+            iter = 0;
+        } else if l + 1 == nu {
+            // Two roots.
+            let w = h.get(nu, nu - 1) * h.get(nu - 1, nu);
+            let p = (h.get(nu - 1, nu - 1) - h.get(nu, nu)) / 2.0;
+            let q = p * p + w;
+            let mut z = q.abs().sqrt();
+            h.set(nu, nu, h.get(nu, nu) + exshift);
+            h.set(nu - 1, nu - 1, h.get(nu - 1, nu - 1) + exshift);
+            if nu >= 2 {
+                h.set(nu - 1, nu - 2, 0.0);
+            }
+            if q >= 0.0 {
+                // Real pair: split the block by a rotation.
+                z = if p >= 0.0 { p + z } else { p - z };
+                let x = h.get(nu, nu - 1);
+                let s = x.abs() + z.abs();
+                let (mut p, mut q) = (x / s, z / s);
+                let r = (p * p + q * q).sqrt();
+                p /= r;
+                q /= r;
+                for j in nu - 1..nn {
+                    let z = h.get(nu - 1, j);
+                    h.set(nu - 1, j, q * z + p * h.get(nu, j));
+                    h.set(nu, j, q * h.get(nu, j) - p * z);
+                }
+                for i in 0..=nu {
+                    let z = h.get(i, nu - 1);
+                    h.set(i, nu - 1, q * z + p * h.get(i, nu));
+                    h.set(i, nu, q * h.get(i, nu) - p * z);
+                }
+                for i in 0..nn {
+                    let z = v.get(i, nu - 1);
+                    v.set(i, nu - 1, q * z + p * v.get(i, nu));
+                    v.set(i, nu, q * v.get(i, nu) - p * z);
+                }
+                h.set(nu, nu - 1, 0.0);
+            } else {
+                is_block[nu - 1] = true;
+            }
+            n -= 2;
+            iter = 0;
+        } else {
+            // No convergence yet: a double-shift QR step on rows and columns l..=n.
+            let mut x = h.get(nu, nu);
+            let mut y = h.get(nu - 1, nu - 1);
+            let mut w = h.get(nu, nu - 1) * h.get(nu - 1, nu);
+            if iter == 10 {
+                // Wilkinson's original ad hoc shift.
+                exshift += x;
+                for i in 0..=nu {
+                    h.set(i, i, h.get(i, i) - x);
+                }
+                let s = h.get(nu, nu - 1).abs() + h.get(nu - 1, nu - 2).abs();
+                x = 0.75 * s;
+                y = x;
+                w = -0.4375 * s * s;
+            }
+            if iter == 30 {
+                // MATLAB's ad hoc shift.
+                let mut s = (y - x) / 2.0;
+                s = s * s + w;
+                if s > 0.0 {
+                    s = s.sqrt();
+                    if y < x {
+                        s = -s;
+                    }
+                    s = x - w / ((y - x) / 2.0 + s);
+                    for i in 0..=nu {
+                        h.set(i, i, h.get(i, i) - s);
+                    }
+                    exshift += s;
+                    x = 0.964;
+                    y = x;
+                    w = x;
+                }
+            }
+            iter += 1;
+            total_iter += 1;
+            if total_iter > max_iter {
+                return None;
+            }
+            // Look for two consecutive small subdiagonal elements.
+            let mut m = nu - 2;
+            let (mut p, mut q, mut r);
+            loop {
+                let z = h.get(m, m);
+                let rr = x - z;
+                let ss = y - z;
+                p = (rr * ss - w) / h.get(m + 1, m) + h.get(m, m + 1);
+                q = h.get(m + 1, m + 1) - z - rr - ss;
+                r = h.get(m + 2, m + 1);
+                let s = p.abs() + q.abs() + r.abs();
+                p /= s;
+                q /= s;
+                r /= s;
+                if m == l {
+                    break;
+                }
+                let lhs = h.get(m, m - 1).abs() * (q.abs() + r.abs());
+                let rhs = eps
+                    * (p.abs() * (h.get(m - 1, m - 1).abs() + z.abs() + h.get(m + 1, m + 1).abs()));
+                if lhs < rhs {
+                    break;
+                }
+                m -= 1;
+            }
+            for i in m + 2..=nu {
+                h.set(i, i - 2, 0.0);
+                if i > m + 2 {
+                    h.set(i, i - 3, 0.0);
+                }
+            }
+            for k in m..nu {
+                let notlast = k != nu - 1;
+                if k != m {
+                    p = h.get(k, k - 1);
+                    q = h.get(k + 1, k - 1);
+                    r = if notlast { h.get(k + 2, k - 1) } else { 0.0 };
+                    x = p.abs() + q.abs() + r.abs();
+                    if x == 0.0 {
+                        continue;
+                    }
+                    p /= x;
+                    q /= x;
+                    r /= x;
+                }
+                let mut s = (p * p + q * q + r * r).sqrt();
+                if p < 0.0 {
+                    s = -s;
+                }
+                if s == 0.0 {
+                    continue;
+                }
+                if k != m {
+                    h.set(k, k - 1, -s * x);
+                } else if l != m {
+                    h.set(k, k - 1, -h.get(k, k - 1));
+                }
+                p += s;
+                x = p / s;
+                y = q / s;
+                let z = r / s;
+                q /= p;
+                r /= p;
+                // Row modification.
+                for j in k..nn {
+                    let mut p = h.get(k, j) + q * h.get(k + 1, j);
+                    if notlast {
+                        p += r * h.get(k + 2, j);
+                        h.set(k + 2, j, h.get(k + 2, j) - p * z);
+                    }
+                    h.set(k, j, h.get(k, j) - p * x);
+                    h.set(k + 1, j, h.get(k + 1, j) - p * y);
+                }
+                // Column modification.
+                for i in 0..=nu.min(k + 3) {
+                    let mut p = x * h.get(i, k) + y * h.get(i, k + 1);
+                    if notlast {
+                        p += z * h.get(i, k + 2);
+                        h.set(i, k + 2, h.get(i, k + 2) - p * r);
+                    }
+                    h.set(i, k, h.get(i, k) - p);
+                    h.set(i, k + 1, h.get(i, k + 1) - p * q);
+                }
+                // Accumulate the transformation.
+                for i in 0..nn {
+                    let mut p = x * v.get(i, k) + y * v.get(i, k + 1);
+                    if notlast {
+                        p += z * v.get(i, k + 2);
+                        v.set(i, k + 2, v.get(i, k + 2) - p * r);
+                    }
+                    v.set(i, k, v.get(i, k) - p);
+                    v.set(i, k + 1, v.get(i, k + 1) - p * q);
+                }
+            }
+        }
+    }
+    Some(())
+}
+
+/// Solves the Lyapunov equation `F^T D + D F = C` (`C` symmetric) for symmetric `D`, given the
+/// real Schur form `F = Z T Z^T` (Bartels-Stewart).
+///
+/// With `Y = Z^T D Z` and `G = Z^T C Z` the equation becomes `T^T Y + Y T = G`, solved block by
+/// block in increasing block order: for diagonal blocks `T_kk` (`p x p`) and `T_ll` (`q x q`),
+/// `p, q in {1, 2}`,
+///
+/// ```text
+/// T_kk^T Y_kl + Y_kl T_ll = G_kl - sum_{i<k} T_ik^T Y_il - sum_{j<l} Y_kj T_jl,
+/// ```
+///
+/// a `pq x pq` system solved by Gaussian elimination with complete pivoting; only `l >= k` is
+/// solved and `Y_lk = Y_kl^T` mirrored. Then `D = Z Y Z^T`, symmetrised. `O(n^3)` flops
+/// (`n^3` for the substitution, `8 n^3` for the two transformations). The solve is backward
+/// stable in the sense of Bartels-Stewart (residual `O(n eps ||F|| ||D||)`); the forward error
+/// grows with `1 / sep(F^T, -F)`, as for any method.
+///
+/// Returns `None` if a small system is exactly singular (`lambda_i + lambda_j = 0` to working
+/// precision) or the result is not finite.
+pub fn lyapunov_schur(schur: &RealSchur, c: MatRef<'_, f64>) -> Option<Mat<f64>> {
+    let (t, z) = (&schur.t, &schur.z);
+    let n = t.nrows();
+    let g = z.transpose() * (c * z);
+    let mut y = Mat::<f64>::zeros(n, n);
+    let nb = schur.blocks.len();
+    for bk in 0..nb {
+        let (k0, p) = (schur.blocks[bk], schur.block_len(bk));
+        for bl in bk..nb {
+            let (l0, q) = (schur.blocks[bl], schur.block_len(bl));
+            // Right-hand side, column-major p x q.
+            let mut rhs = [0.0_f64; 4];
+            for jj in 0..q {
+                let cidx = l0 + jj;
+                for ii in 0..p {
+                    let r = k0 + ii;
+                    let mut v = g[(r, cidx)];
+                    for i in 0..k0 {
+                        v -= t[(i, r)] * y[(i, cidx)];
+                    }
+                    for j in 0..l0 {
+                        v -= y[(r, j)] * t[(j, cidx)];
+                    }
+                    rhs[ii + p * jj] = v;
+                }
+            }
+            // (I_q (x) T_kk^T + T_ll^T (x) I_p) vec(Y_kl) = vec(rhs).
+            let dim = p * q;
+            let mut m = [[0.0_f64; 4]; 4];
+            for jj in 0..q {
+                for ii in 0..p {
+                    let row = ii + p * jj;
+                    for a in 0..p {
+                        m[row][a + p * jj] += t[(k0 + a, k0 + ii)];
+                    }
+                    for b in 0..q {
+                        m[row][ii + p * b] += t[(l0 + b, l0 + jj)];
+                    }
+                }
+            }
+            let sol = solve_small(&mut m, &mut rhs, dim)?;
+            for jj in 0..q {
+                for ii in 0..p {
+                    let v = sol[ii + p * jj];
+                    y[(k0 + ii, l0 + jj)] = v;
+                    y[(l0 + jj, k0 + ii)] = v;
+                }
+            }
+        }
+    }
+    let mut d = z * (&y * z.transpose());
+    symmetrise(&mut d);
+    all_finite(d.as_ref()).then_some(d)
+}
+
+/// Solves the `dim x dim` (`dim <= 4`) system `m x = rhs` by Gaussian elimination with complete
+/// pivoting; `None` if a pivot is exactly zero or the solution is not finite.
+fn solve_small(m: &mut [[f64; 4]; 4], rhs: &mut [f64; 4], dim: usize) -> Option<[f64; 4]> {
+    let mut perm = [0_usize, 1, 2, 3];
+    for k in 0..dim {
+        let (mut pi, mut pj, mut best) = (k, k, -1.0_f64);
+        for i in k..dim {
+            for j in k..dim {
+                if m[i][j].abs() > best {
+                    best = m[i][j].abs();
+                    (pi, pj) = (i, j);
+                }
+            }
+        }
+        if !(best > 0.0) {
+            return None;
+        }
+        m.swap(k, pi);
+        rhs.swap(k, pi);
+        if pj != k {
+            for row in m.iter_mut() {
+                row.swap(k, pj);
+            }
+            perm.swap(k, pj);
+        }
+        for i in k + 1..dim {
+            let f = m[i][k] / m[k][k];
+            for j in k..dim {
+                m[i][j] -= f * m[k][j];
+            }
+            rhs[i] -= f * rhs[k];
+        }
+    }
+    let mut x = [0.0_f64; 4];
+    for i in (0..dim).rev() {
+        let mut v = rhs[i];
+        for j in i + 1..dim {
+            v -= m[i][j] * x[j];
+        }
+        x[i] = v / m[i][i];
+    }
+    let mut out = [0.0_f64; 4];
+    for k in 0..dim {
+        out[perm[k]] = x[k];
+    }
+    out[..dim].iter().all(|v| v.is_finite()).then_some(out)
+}
+
+/// Solves the Lyapunov equation `F^T D + D F = C` (`C` symmetric) for symmetric `D` by
+/// [`real_schur`] and [`lyapunov_schur`] (Bartels-Stewart, `O(n^3)`). Returns `None` if the
+/// Schur iteration fails, `F^T` and `-F` share an eigenvalue (to working precision), or the
+/// result is not finite.
+pub fn solve_lyapunov_dyn(f: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Option<Mat<f64>> {
+    lyapunov_schur(&real_schur(f)?, c)
 }
 
 /// Solves the continuous-time algebraic Riccati equation `A^T X + X A - X S X + Q = 0` for its
@@ -722,18 +1259,24 @@ pub fn solve_care_dyn(
         return Err(DynRiccatiError::NonFiniteResult);
     }
 
-    // Guarded Newton-Kleinman refinement.
+    // Guarded Newton-Kleinman refinement. The real Schur form of the closed loop A - S X is
+    // computed once per accepted X: it solves the next step's Lyapunov equation and, for the
+    // final X, gives the closed-loop eigenvalues for the verification.
     let (mut r, denom) = residual(a, s, q, x.as_ref());
     let mut rel = rel_of(&r, denom);
     let rel_unrefined = rel;
     let mut steps = 0_usize;
+    let mut acl = a - s * &x;
+    let mut schur = real_schur(acl.as_ref());
     for _ in 0..opts.max_refinement_steps {
         if !rel.is_finite() || rel <= REFINED_ENOUGH {
             break;
         }
-        let acl = a - s * &x;
+        let Some(sch) = schur.as_ref() else {
+            break;
+        };
         let neg_r = -&r;
-        let Some(dx) = lyapunov_sym(acl.as_ref(), neg_r.as_ref()) else {
+        let Some(dx) = lyapunov_schur(sch, neg_r.as_ref()) else {
             break;
         };
         let xn = &x + &dx;
@@ -744,6 +1287,8 @@ pub fn solve_care_dyn(
             r = rn;
             rel = reln;
             steps += 1;
+            acl = a - s * &x;
+            schur = real_schur(acl.as_ref());
         } else {
             break;
         }
@@ -753,8 +1298,10 @@ pub fn solve_care_dyn(
     if !all_finite(x.as_ref()) {
         return Err(DynRiccatiError::NonFiniteResult);
     }
-    let acl = a - s * &x;
-    let cl = acl.eigenvalues().map_err(|_| DynRiccatiError::NotConverged)?;
+    let cl = match &schur {
+        Some(sch) => sch.eigenvalues(),
+        None => acl.eigenvalues().map_err(|_| DynRiccatiError::NotConverged)?,
+    };
     let max_real = cl.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
     if max_real.is_nan() || max_real >= 0.0 {
         return Err(DynRiccatiError::NotStabilising { max_real });
@@ -883,15 +1430,169 @@ mod tests {
         }
     }
 
+    /// Bartels-Stewart agrees with the exact Kronecker oracle to `LYAP_RANDOM_TOL` (relative,
+    /// Frobenius) on random stable matrices with `sep` bounded away from zero: both solve the
+    /// same equation backward stably, so they differ by about `n eps / sep`.
+    const LYAP_RANDOM_TOL: f64 = 1e-11;
+
+    /// `||Z T Z^T - F|| <= SCHUR_TOL ||F||` and `||Z^T Z - I|| <= SCHUR_TOL`: backward stability
+    /// of the Schur form (`O(n eps)`, `n <= 40` here).
+    const SCHUR_TOL: f64 = 1e-13;
+
+    /// Simple eigenvalues of two backward-stable Schur forms agree to `cond(lambda) * n eps`;
+    /// `1e-8` (relative to `||F||`) allows condition numbers up to about `1e6`.
+    const EIG_SIMPLE_TOL: f64 = 1e-8;
+
+    /// A triple (defective) eigenvalue moves by about `eps^(1/3) = 6e-6` under rounding.
+    const EIG_TRIPLE_TOL: f64 = 1e-4;
+
+    /// Deterministic xorshift generator of uniform numbers in `[-1, 1)`.
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed | 1;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1_u64 << 53) as f64 * 2.0 - 1.0
+        }
+    }
+
+    /// A random matrix shifted to be stable (`max Re lambda <= -margin`), with complex pairs.
+    fn random_stable(n: usize, seed: u64, margin: f64) -> Mat<f64> {
+        let mut next = uniform(seed);
+        let mut f = Mat::from_fn(n, n, |_, _| 2.0 * next());
+        let max_re = f.eigenvalues().expect("eig").iter().map(|z| z.re).fold(f64::MIN, f64::max);
+        for i in 0..n {
+            f[(i, i)] -= max_re + margin;
+        }
+        f
+    }
+
+    fn random_symmetric(n: usize, seed: u64) -> Mat<f64> {
+        let mut next = uniform(seed);
+        let c = Mat::from_fn(n, n, |_, _| next());
+        &c + c.transpose()
+    }
+
+    fn check_schur(f: MatRef<'_, f64>, eig_tol: f64) -> RealSchur {
+        let n = f.nrows();
+        let sch = real_schur(f).expect("schur converges");
+        let back = &sch.z * &sch.t * sch.z.transpose();
+        let scale = f.norm_l2().max(f64::MIN_POSITIVE);
+        assert!((&back - f).norm_l2() <= SCHUR_TOL * scale, "backward error");
+        let ortho = sch.z.transpose() * &sch.z - Mat::<f64>::identity(n, n);
+        assert!(ortho.norm_l2() <= SCHUR_TOL, "Z orthogonal");
+        // Quasi-triangular: zero below the block diagonal, 2 x 2 blocks only for complex pairs.
+        let mut k = 0;
+        for (b, &start) in sch.blocks.iter().enumerate() {
+            assert_eq!(start, k);
+            let len = sch.block_len(b);
+            assert!(len == 1 || len == 2);
+            k += len;
+        }
+        assert_eq!(k, n);
+        for j in 0..n {
+            for i in j + 1..n {
+                let in_block = i == j + 1
+                    && sch.blocks.contains(&j)
+                    && sch.block_len(sch.blocks.iter().position(|&b| b == j).expect("block")) == 2;
+                if !in_block {
+                    assert_eq!(sch.t[(i, j)], 0.0);
+                }
+            }
+        }
+        // Eigenvalues agree with faer's (as sorted multisets).
+        let key = |z: &c64| (z.re, z.im);
+        let mut ours: Vec<(f64, f64)> = sch.eigenvalues().iter().map(key).collect();
+        let mut theirs: Vec<(f64, f64)> = f.eigenvalues().expect("eig").iter().map(key).collect();
+        let cmp = |a: &(f64, f64), b: &(f64, f64)| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1));
+        ours.sort_by(cmp);
+        theirs.sort_by(cmp);
+        for (u, v) in ours.iter().zip(&theirs) {
+            let d = ((u.0 - v.0).powi(2) + (u.1 - v.1).powi(2)).sqrt();
+            assert!(d <= eig_tol * scale, "eigenvalues {u:?} vs {v:?}");
+        }
+        sch
+    }
+
     #[test]
-    fn lyapunov_kron_and_eig_agree() {
+    fn real_schur_is_a_backward_stable_quasi_triangular_form() {
+        let mut pairs = 0;
+        for n in [1, 2, 3, 4, 5, 8, 13, 16, 25, 40] {
+            for seed in 1..4_u64 {
+                let mut next = uniform(seed * 977 + n as u64);
+                let f = Mat::from_fn(n, n, |_, _| next());
+                let sch = check_schur(f.as_ref(), EIG_SIMPLE_TOL);
+                pairs += n - sch.blocks.len();
+            }
+        }
+        // Random real matrices have about sqrt(n) complex pairs each.
+        assert!(pairs > 20, "the random set must exercise 2 x 2 blocks ({pairs})");
+        // Special structure: zero, diagonal, a rotation (pure imaginary pair), a Jordan block,
+        // a companion matrix with a repeated root, and badly scaled entries.
+        check_schur(Mat::<f64>::zeros(3, 3).as_ref(), EIG_SIMPLE_TOL);
+        check_schur(
+            mat![[2.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 3.0]].as_ref(),
+            EIG_SIMPLE_TOL,
+        );
+        let rot = check_schur(mat![[0.0, 1.0], [-1.0, 0.0]].as_ref(), EIG_SIMPLE_TOL);
+        assert_eq!(rot.blocks, vec![0]);
+        check_schur(
+            mat![[1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]].as_ref(),
+            EIG_TRIPLE_TOL,
+        );
+        check_schur(
+            mat![[0.0, 0.0, -1.0], [1.0, 0.0, -3.0], [0.0, 1.0, -3.0]].as_ref(),
+            EIG_TRIPLE_TOL,
+        );
+        check_schur(
+            mat![[1e6, 1e-3, 2.0], [1e3, -1e-2, 5e4], [0.0, 1e-6, 7.0]].as_ref(),
+            EIG_SIMPLE_TOL,
+        );
+    }
+
+    #[test]
+    fn real_schur_refuses_non_finite() {
+        assert!(real_schur(mat![[1.0, f64::NAN], [0.0, 1.0]].as_ref()).is_none());
+        assert!(real_schur(mat![[f64::INFINITY]].as_ref()).is_none());
+    }
+
+    #[test]
+    fn lyapunov_schur_agrees_with_kronecker_oracle() {
         let f = mat![[-1.0, 2.0, 0.0], [0.0, -3.0, 1.0], [0.5, 0.0, -2.0]];
         let c = mat![[1.0, 0.2, 0.0], [0.2, 2.0, 0.3], [0.0, 0.3, 1.5]];
         let dk = lyapunov_kron(f.as_ref(), c.as_ref());
-        let de = lyapunov_eig(f.as_ref(), c.as_ref()).expect("finite");
-        let res = f.transpose() * &dk + &dk * &f - &c;
+        let ds = solve_lyapunov_dyn(f.as_ref(), c.as_ref()).expect("finite");
+        let res = f.transpose() * &ds + &ds * &f - &c;
         assert!(res.norm_l2() < LYAP_TOL * c.norm_l2());
-        assert!((&dk - &de).norm_l2() < LYAP_TOL * dk.norm_l2());
+        assert!((&dk - &ds).norm_l2() < LYAP_TOL * dk.norm_l2());
+        let mut pairs = 0;
+        for n in [1, 2, 3, 5, 8, 12, 16, 20] {
+            for seed in 1..6_u64 {
+                let f = random_stable(n, seed * 31 + n as u64, 0.1);
+                let c = random_symmetric(n, seed * 57 + n as u64);
+                let sch = real_schur(f.as_ref()).expect("schur");
+                pairs +=
+                    sch.blocks.iter().enumerate().filter(|(b, _)| sch.block_len(*b) == 2).count();
+                let ds = lyapunov_schur(&sch, c.as_ref()).expect("finite");
+                let dk = lyapunov_kron(f.as_ref(), c.as_ref());
+                let err = (&ds - &dk).norm_l2() / dk.norm_l2();
+                assert!(err <= LYAP_RANDOM_TOL, "n = {n}, seed {seed}: {err:e}");
+                let res = f.transpose() * &ds + &ds * &f - &c;
+                let scale = 2.0 * f.norm_l2() * ds.norm_l2() + c.norm_l2();
+                assert!(res.norm_l2() <= LYAP_RANDOM_TOL * scale, "n = {n}: residual");
+                assert_eq!(ds, ds.transpose().to_owned());
+            }
+        }
+        assert!(pairs > 20, "the random set must exercise 2 x 2 blocks ({pairs})");
+    }
+
+    #[test]
+    fn lyapunov_schur_refuses_singular_equation() {
+        // F = diag(1, -1): lambda_1 + lambda_2 = 0, so F^T D + D F = C has no unique solution.
+        let f = mat![[1.0, 0.0], [0.0, -1.0]];
+        let c = mat![[1.0, 1.0], [1.0, 1.0]];
+        assert!(solve_lyapunov_dyn(f.as_ref(), c.as_ref()).is_none());
     }
 
     #[test]

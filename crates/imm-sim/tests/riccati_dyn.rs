@@ -7,7 +7,8 @@
 
 use faer::{Mat, MatRef, mat};
 use imm_sim::riccati_dyn::{
-    DynOptions, DynRiccatiError, DynSolution, hinf_quadratic_dyn, lqr_quadratic_dyn, solve_care_dyn,
+    DynOptions, DynRiccatiError, DynSolution, hinf_quadratic_dyn, lqr_quadratic_dyn,
+    solve_care_dyn, solve_lyapunov_dyn,
 };
 use proptest::prelude::*;
 use proptest::test_runner::FileFailurePersistence;
@@ -421,12 +422,16 @@ fn imm_hinf_below_critical_rho_is_refused() {
     assert!(solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default()).is_ok());
 }
 
-/// Above `KRON_MAX_N` the refinement's Lyapunov equation is solved by diagonalisation: a
+/// Large `n`: the refinement's Bartels-Stewart Lyapunov solver (used for every `n`) keeps a
 /// deterministic, well-conditioned n = 70 problem (stable diagonally dominant A, two inputs)
-/// must still be solved with a round-off-level residual (bound 1e-13).
+/// at a round-off-level residual (bound 1e-13), and the public Lyapunov solver has a
+/// round-off-level residual on the closed loop (bound `LYAP_RESIDUAL_TOL`).
 #[test]
-fn large_n_uses_diagonalising_lyapunov() {
-    let n = imm_sim::riccati_dyn::KRON_MAX_N + 6;
+fn large_n_refines_with_bartels_stewart() {
+    /// `||F^T D + D F - C|| <= tol (2 ||F|| ||D|| + ||C||)`: backward stability of
+    /// Bartels-Stewart, `O(n eps)` with n = 70.
+    const LYAP_RESIDUAL_TOL: f64 = 1e-13;
+    let n = 70;
     let mut state = 0x2545_f491_4f6c_dd1d_u64;
     let mut next = move || {
         state ^= state << 13;
@@ -450,4 +455,10 @@ fn large_n_uses_diagonalising_lyapunov() {
     );
     assert!(sol.diagnostics.rel_residual < 1e-13);
     assert!(sol.diagnostics.max_closed_loop_real < 0.0);
+    let f = &a - &s * &sol.x;
+    let c = Mat::from_fn(n, n, |i, j| 1.0 / (1.0 + i as f64 + j as f64));
+    let d = solve_lyapunov_dyn(f.as_ref(), c.as_ref()).expect("Lyapunov solves");
+    let res = f.transpose() * &d + &d * &f - &c;
+    let scale = 2.0 * f.norm_l2() * d.norm_l2() + c.norm_l2();
+    assert!(res.norm_l2() <= LYAP_RESIDUAL_TOL * scale, "{:e}", res.norm_l2() / scale);
 }

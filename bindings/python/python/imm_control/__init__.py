@@ -409,6 +409,9 @@ class SimulationResult:
     riccati_min_eig: FloatArray
     #: Plant load force, shape (T,).
     load_force: FloatArray
+    #: The estimating design's load estimate beyond its model's FL [N] (NaN for the paper's
+    #: design), shape (T,).
+    load_estimate: FloatArray
     #: Design-point gain, shape (4,).
     design_gain: FloatArray
     #: The metrics, with the keys and values of ``imm-sim run --json``.
@@ -441,6 +444,7 @@ def simulate(
         riccati_residual=d["riccati_residual"],
         riccati_min_eig=d["riccati_min_eig"],
         load_force=d["load_force"],
+        load_estimate=d["load_estimate"],
         design_gain=d["design_gain"],
         metrics=json.loads(d["metrics_json"]),
         mcap_path=mcap,

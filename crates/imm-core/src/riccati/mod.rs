@@ -12,17 +12,23 @@
 //! 1. Validate: finite data, `Q` and `S` symmetric within `symmetry_tol` (then symmetrised).
 //! 2. Symplectic power-of-two diagonal balancing of `H = [[A, -S], [-Q, -A^T]]`.
 //! 3. Real Schur form `H = Z T Z^T`: Householder Hessenberg reduction and implicit Francis
-//!    double-shift QR with deflation, on fixed 16 x 16 arrays with active size `2N`.
+//!    double-shift QR with deflation, on exactly `2N x 2N` arrays (one monomorphised size per
+//!    `N`, compile-time loop bounds). Columns of `T` that belong only to trailing eigenvalues
+//!    with `Re >= 0` are not updated (step 5 never reads them).
 //! 4. Exactly `N` eigenvalues must have `Re < -imag_axis_tol ||H||_1` (and none may lie within
 //!    that distance of the axis).
 //! 5. Eigenvectors of the stable eigenvalues by back-substitution on `T`, mapped by `Z`; a
 //!    complex pair contributes its real and imaginary parts. This basis `[X1; X2]` spans the
 //!    stable invariant subspace.
 //! 6. `X = X2 X1^-1` by LU with partial pivoting (rcond of `X1` reported), symmetrised.
-//! 7. Up to `max_refinement_steps` guarded Newton-Kleinman steps (kept only if the residual falls).
+//! 7. Up to `max_refinement_steps` guarded Newton-Kleinman steps (kept only if the residual
+//!    falls); once a correction is below `sqrt(eps) ||X||`, the next step reuses the previous
+//!    Lyapunov factorisation (a chord step), but only if its estimated remaining error
+//!    `||D||^2 / ||D_prev||` is within `refine_tol ||X||`, else a full Newton step is taken
+//!    (see `newton::refine`).
 //! 8. Acceptance: relative residual `<= residual_tol`, `max Re eig(A - S X) < 0` (eigenvalues by
-//!    the same QR code, eigenvalues-only mode on `N x N`), optionally `X > 0`. Anything else is a
-//!    named [`RiccatiError`]. `min_eig_x` comes from a symmetric tridiagonal QL iteration
+//!    the same QR algorithm, eigenvalues-only mode on `N x N`, `schur_n`), optionally `X > 0`.
+//!    Anything else is a named [`RiccatiError`]. `min_eig_x` comes from a symmetric tridiagonal QL iteration
 //!    (accurate to about `10 N eps ||X||_2`, see `symeig`).
 //!
 //! [`refine_care`] (warm start) replaces steps 2-6 by a given `X0` (for instance the previous
@@ -53,8 +59,9 @@
 //!   expect about `1e-7 * cond` and design in scaled states (model.md section 6).
 //!
 //! # Workspace
-//! Everything lives on the stack: two 16 x 16 arrays for the Schur form, `N x N` matrices, and a
-//! `N(N+1)/2`-square Lyapunov system (10 x 10 at `N = 4`, 36 x 36 at `N = 8`).
+//! Everything lives on the stack: two `2N x 2N` arrays for the Schur form, `N x N` matrices, and
+//! the two `N(N+1)/2`-square LU factors of the Lyapunov operator (10 x 10 at `N = 4`, 36 x 36 at
+//! `N = 8`).
 
 mod eigvec;
 mod error;
@@ -63,6 +70,7 @@ mod newton;
 mod options;
 mod rho;
 mod schur;
+mod schur_n;
 mod symeig;
 pub use error::RiccatiError;
 pub use options::{Diagnostics, Options, RhoBracket, Solution};
@@ -76,7 +84,6 @@ use schur::Sq;
 
 /// The largest supported state dimension (the Hamiltonian is at most 16 x 16).
 pub const MAX_N: usize = 8;
-const K2: usize = 2 * MAX_N;
 
 fn check_dim<const N: usize>() -> Result<(), RiccatiError> {
     if N == 0 || N > MAX_N { Err(RiccatiError::UnsupportedDimension) } else { Ok(()) }
@@ -135,21 +142,44 @@ pub fn solve_care<T: Real, const N: usize>(
     opts: &Options<T>,
 ) -> Result<Solution<T, N>, RiccatiError> {
     let (s, q) = validate(a, s, q, opts)?;
-    let bal = hamiltonian::balance(a, &s, &q);
+    // The Schur form works on exactly `2N x 2N` arrays: one monomorphised size per `N`.
+    match N {
+        1 => cold::<T, N, 2>(a, &s, &q, opts),
+        2 => cold::<T, N, 4>(a, &s, &q, opts),
+        3 => cold::<T, N, 6>(a, &s, &q, opts),
+        4 => cold::<T, N, 8>(a, &s, &q, opts),
+        5 => cold::<T, N, 10>(a, &s, &q, opts),
+        6 => cold::<T, N, 12>(a, &s, &q, opts),
+        7 => cold::<T, N, 14>(a, &s, &q, opts),
+        _ => cold::<T, N, 16>(a, &s, &q, opts),
+    }
+}
+
+/// Steps 2-8 of [`solve_care`] on validated `(A, S, Q)`, with `K = 2N`.
+fn cold<T: Real, const N: usize, const K: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    opts: &Options<T>,
+) -> Result<Solution<T, N>, RiccatiError> {
+    if K != 2 * N {
+        return Err(RiccatiError::UnsupportedDimension);
+    }
+    let bal = hamiltonian::balance(a, s, q);
     let zero = T::zero();
-    let mut h: Sq<T, K2> = [[zero; K2]; K2];
-    let mut z: Sq<T, K2> = [[zero; K2]; K2];
-    for (i, row) in z.iter_mut().enumerate().take(2 * N) {
+    let mut h: Sq<T, K> = [[zero; K]; K];
+    let mut z: Sq<T, K> = [[zero; K]; K];
+    for (i, row) in z.iter_mut().enumerate() {
         row[i] = T::one();
     }
     let hnorm = hamiltonian::build(&bal, &mut h);
     if !hnorm.finite() {
         return Err(RiccatiError::NonFinite);
     }
-    schur::hessenberg(&mut h, &mut z, 2 * N, true);
-    let eig = schur::hqr(&mut h, &mut z, 2 * N, true, opts.max_schur_iterations)
+    schur::hessenberg(&mut h, &mut z, true);
+    let eig = schur::hqr(&mut h, &mut z, true, opts.max_schur_iterations)
         .map_err(|_| RiccatiError::SchurNotConverged)?;
-    let basis = eigvec::stable_basis::<T, N, K2>(&h, &z, &eig, hnorm, opts.imag_axis_tol)?;
+    let basis = eigvec::stable_basis::<T, N, K>(&h, &z, &eig, hnorm, opts.imag_axis_tol)?;
     // X X1 = X2  <=>  X1^T X^T = X2^T.
     let inv_t = newton::inverse(&basis.x1.transpose()).ok_or(RiccatiError::SingularX1)?;
     let n1 = basis.x1.column_iter().fold(zero, |m, c| {
@@ -170,7 +200,7 @@ pub fn solve_care<T: Real, const N: usize>(
     if !all_finite(&xb) {
         return Err(RiccatiError::NonFinite);
     }
-    finish(a, &s, &q, &bal, xb, opts.max_refinement_steps, rcond, Some(basis.eig), false, opts)
+    finish(a, s, q, &bal, xb, opts.max_refinement_steps, rcond, Some(basis.eig), false, opts)
 }
 
 /// Refines a warm-start `x0` (e.g. the previous control tick's solution) by Newton-Kleinman.
@@ -237,7 +267,7 @@ fn finish<T: Real, const N: usize>(
         return Err(RiccatiError::ResidualTooLarge);
     }
     let ac = bal.a - bal.s * xb;
-    let cl = schur::eigenvalues(&ac, opts.max_schur_iterations)
+    let cl = schur_n::eigenvalues(&ac, opts.max_schur_iterations)
         .map_err(|_| RiccatiError::SchurNotConverged)?;
     let mut max_re = -T::MAX;
     for &v in cl.re.iter() {

@@ -4,7 +4,9 @@
 //! `R(X) = A^T X + X A - X S X + Q`, solve `Ac^T D + D Ac = -R(X)` and set `X+ = X + D`
 //! (then `R(X+) = -D S D`: quadratic convergence). The Lyapunov equation is solved as the
 //! symmetric-vectorised `N(N+1)/2` linear system (LU with partial pivoting on a fixed buffer
-//! of exactly that size, a compile-time constant per `N`).
+//! of exactly that size, a compile-time constant per `N`). In the cold start, once a correction
+//! is below `sqrt(eps) ||X||`, the next step may reuse that factorisation (a chord step, see
+//! [`refine`]).
 //!
 //! The warm start's Hurwitz test of `A - S X0` is a Lyapunov certificate
 //! ([`hurwitz_certificate`]) that reuses the first Newton step's factorisation.
@@ -192,6 +194,212 @@ fn lyap_m<T: Real, const N: usize, const MM: usize, const R: usize>(
     Some(out)
 }
 
+/// The LU factorisation with partial pivoting of the symmetric-vectorised Lyapunov operator
+/// `Y -> Ac^T Y + Y Ac` on the `MM = N(N+1)/2` packed unknowns, stored as the elimination
+/// record: step `col` interchanges rows `col` and `piv[col]`, then subtracts `l[r][col]` times
+/// row `col` from each row `r > col` (positions at that step, so [`LyapLu::solve`] replays the
+/// steps in order); `U` on and above the diagonal of `u`.
+pub(crate) struct LyapLu<T, const MM: usize> {
+    u: [[T; MM]; MM],
+    l: [[T; MM]; MM],
+    piv: [usize; MM],
+}
+
+impl<T: Real, const MM: usize> LyapLu<T, MM> {
+    pub(crate) fn new() -> Self {
+        Self { u: [[T::zero(); MM]; MM], l: [[T::zero(); MM]; MM], piv: [0; MM] }
+    }
+
+    /// Builds and factorises the operator of `ac` and solves `Ac^T Y_r + Y_r Ac = C_r` on the
+    /// way (the right-hand sides eliminated with the matrix). `None` if `N(N+1)/2 != MM`, the
+    /// operator is zero or not finite, a pivot is below `eps max|entry|` (numerically
+    /// singular) or a solution is not finite.
+    pub(crate) fn factor_solve<const N: usize, const R: usize>(
+        &mut self,
+        ac: &SMatrix<T, N, N>,
+        c: [&SMatrix<T, N, N>; R],
+    ) -> Option<[SMatrix<T, N, N>; R]> {
+        let mut b = pack::<T, N, MM, R>(c)?;
+        if !self.factor::<N, R>(ac, &mut b) {
+            return None;
+        }
+        self.back_substitute(&mut b);
+        unpack::<T, N, MM, R>(&b)
+    }
+
+    fn factor<const N: usize, const R: usize>(
+        &mut self,
+        ac: &SMatrix<T, N, N>,
+        b: &mut [[T; R]; MM],
+    ) -> bool {
+        if N * (N + 1) / 2 != MM {
+            return false;
+        }
+        let zero = T::zero();
+        let mut idx = [[0usize; N]; N];
+        for (i, r) in idx.iter_mut().enumerate() {
+            for (j, v) in r.iter_mut().enumerate() {
+                *v = packed(i, j, N).min(MM - 1);
+            }
+        }
+        let a = &mut self.u;
+        for row in a.iter_mut() {
+            *row = [zero; MM];
+        }
+        let mut row = 0usize;
+        for i in 0..N {
+            for j in i..N {
+                // Row `packed(i, j)`: the (i, j) entry of `Ac^T Y + Y Ac`.
+                let ar = &mut a[row.min(MM - 1)];
+                for k in 0..N {
+                    ar[idx[k][j]] += ac[(k, i)];
+                    ar[idx[i][k]] += ac[(k, j)];
+                }
+                row += 1;
+            }
+        }
+        let mut amax = zero;
+        for row in a.iter() {
+            for v in row.iter() {
+                let v = v.abs();
+                amax = if v > amax { v } else { amax };
+            }
+        }
+        if !(amax.finite() && amax > zero) {
+            return false;
+        }
+        let tiny = amax * T::EPSILON;
+        let l = &mut self.l;
+        for col in 0..MM {
+            let mut p = col;
+            let mut pv = a[col][col].abs();
+            for (r, row) in a.iter().enumerate().skip(col + 1) {
+                let v = row[col].abs();
+                if v > pv {
+                    pv = v;
+                    p = r;
+                }
+            }
+            if !(pv > tiny) {
+                return false;
+            }
+            self.piv[col] = p;
+            if p != col {
+                a.swap(p, col);
+                b.swap(p, col);
+            }
+            let (top, rest) = a.split_at_mut(col + 1);
+            let prow = &top[col];
+            let inv = T::one() / prow[col];
+            let (btop, brest) = b.split_at_mut(col + 1);
+            let bc = btop[col];
+            let it = rest.iter_mut().zip(l[col + 1..].iter_mut()).zip(brest.iter_mut());
+            for ((row, lrow), bv) in it {
+                let f = row[col] * inv;
+                lrow[col] = f;
+                if f != zero {
+                    // Whole-row update (constant length, vectorised): the entries left of
+                    // `col` are never read again, so updating them too changes nothing.
+                    for (x, &pvv) in row.iter_mut().zip(prow.iter()) {
+                        *x -= f * pvv;
+                    }
+                    for (x, &v) in bv.iter_mut().zip(bc.iter()) {
+                        *x -= f * v;
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// Solves `Ac^T Y_r + Y_r Ac = C_r` for `R` symmetric right-hand sides with the stored
+    /// factorisation (the elimination replayed on them). `None` if a solution is not finite.
+    pub(crate) fn solve<const N: usize, const R: usize>(
+        &self,
+        c: [&SMatrix<T, N, N>; R],
+    ) -> Option<[SMatrix<T, N, N>; R]> {
+        let mut b = pack::<T, N, MM, R>(c)?;
+        for col in 0..MM {
+            let p = self.piv[col];
+            if p != col {
+                b.swap(p, col);
+            }
+            let (top, rest) = b.split_at_mut(col + 1);
+            let bc = top[col];
+            for (bv, lrow) in rest.iter_mut().zip(self.l[col + 1..].iter()) {
+                let f = lrow[col];
+                if f != T::zero() {
+                    for (x, &v) in bv.iter_mut().zip(bc.iter()) {
+                        *x -= f * v;
+                    }
+                }
+            }
+        }
+        self.back_substitute(&mut b);
+        unpack::<T, N, MM, R>(&b)
+    }
+
+    fn back_substitute<const R: usize>(&self, b: &mut [[T; R]; MM]) {
+        let u = &self.u;
+        for col in (0..MM).rev() {
+            let mut v = b[col];
+            for (cc, &f) in u[col].iter().enumerate().skip(col + 1) {
+                for (x, &bv) in v.iter_mut().zip(b[cc].iter()) {
+                    *x -= f * bv;
+                }
+            }
+            let inv = T::one() / u[col][col];
+            for x in v.iter_mut() {
+                *x *= inv;
+            }
+            b[col] = v;
+        }
+    }
+}
+
+/// The packed upper triangles of `R` symmetric matrices, row `packed(i, j)` holding the
+/// `(i, j)` entries. `None` if `N(N+1)/2 != MM`.
+fn pack<T: Real, const N: usize, const MM: usize, const R: usize>(
+    c: [&SMatrix<T, N, N>; R],
+) -> Option<[[T; R]; MM]> {
+    if N * (N + 1) / 2 != MM {
+        return None;
+    }
+    let mut b = [[T::zero(); R]; MM];
+    let mut row = 0usize;
+    for i in 0..N {
+        for j in i..N {
+            for (br, cr) in b[row.min(MM - 1)].iter_mut().zip(c.iter()) {
+                *br = cr[(i, j)];
+            }
+            row += 1;
+        }
+    }
+    Some(b)
+}
+
+/// The symmetric matrices of packed solutions; `None` if one is not finite.
+fn unpack<T: Real, const N: usize, const MM: usize, const R: usize>(
+    b: &[[T; R]; MM],
+) -> Option<[SMatrix<T, N, N>; R]> {
+    let mut out = [SMatrix::<T, N, N>::zeros(); R];
+    for (r, y) in out.iter_mut().enumerate() {
+        let mut row = 0usize;
+        for i in 0..N {
+            for j in i..N {
+                let v = b[row.min(MM - 1)][r];
+                y[(i, j)] = v;
+                y[(j, i)] = v;
+                row += 1;
+            }
+        }
+        if !y.iter().all(|v| v.finite()) {
+            return None;
+        }
+    }
+    Some(out)
+}
+
 /// The Hurwitz certificate of `Ac` failed (the warm start is not known to be stabilising).
 pub(crate) struct NotCertified;
 
@@ -260,6 +468,15 @@ pub(crate) fn cholesky_pd<T: Real, const N: usize>(p: &SMatrix<T, N, N>, delta: 
 /// singular Lyapunov equation, or a correction `||D||_F <= tol ||X||_F`. Returns the number of
 /// kept steps.
 ///
+/// Without `certify` (the cold start), a step after a kept correction `D_prev` with
+/// `||D_prev||_F <= sqrt(eps) ||X||_F` first tries
+/// the previous step's factorisation of the Lyapunov operator (a simplified-Newton or chord
+/// step, one forward and back substitution instead of a new `N(N+1)/2`-square LU). A chord
+/// step converges linearly with a factor of about `||D|| / ||D_prev||`, so it leaves an error
+/// of about `||D||^2 / ||D_prev||`; it is taken only if that is at most `tol ||X||_F` (then it
+/// reaches the same round-off floor as the Newton step) and otherwise discarded for a full
+/// Newton step. The guard applies to either.
+///
 /// With `certify`, `A - S X` (the initial `x`) must first pass [`hurwitz_certificate`]: its
 /// Lyapunov equation with right-hand side `-I` is solved together with the first Newton
 /// correction (same operator, one factorisation), and [`NotCertified`] is returned if the
@@ -275,6 +492,35 @@ pub(crate) fn refine<T: Real, const N: usize>(
     tol: T,
     certify: bool,
 ) -> Result<u8, NotCertified> {
+    if certify {
+        return refine_certified(a, s, q, x, res, steps, tol);
+    }
+    // The packed Lyapunov system has exactly `N(N+1)/2` unknowns: one monomorphised size per
+    // `N`, so that every loop bound of its factorisation is a compile-time constant.
+    match N {
+        1 => refine_m::<T, N, 1>(a, s, q, x, res, steps, tol, certify),
+        2 => refine_m::<T, N, 3>(a, s, q, x, res, steps, tol, certify),
+        3 => refine_m::<T, N, 6>(a, s, q, x, res, steps, tol, certify),
+        4 => refine_m::<T, N, 10>(a, s, q, x, res, steps, tol, certify),
+        5 => refine_m::<T, N, 15>(a, s, q, x, res, steps, tol, certify),
+        6 => refine_m::<T, N, 21>(a, s, q, x, res, steps, tol, certify),
+        7 => refine_m::<T, N, 28>(a, s, q, x, res, steps, tol, certify),
+        _ => refine_m::<T, N, 36>(a, s, q, x, res, steps, tol, certify),
+    }
+}
+
+/// The warm-start path of [`refine`] (`certify`): plain Newton steps, each with its own
+/// factorisation, the first one shared with the certificate.
+fn refine_certified<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    x: &mut SMatrix<T, N, N>,
+    res: &mut Residual<T, N>,
+    steps: u8,
+    tol: T,
+) -> Result<u8, NotCertified> {
+    let certify = true;
     let mut kept = 0u8;
     let mut pending = certify;
     for _ in 0..steps {
@@ -322,6 +568,92 @@ pub(crate) fn refine<T: Real, const N: usize>(
         let neg_eye = -SMatrix::<T, N, N>::identity();
         match lyapunov(&ac, &neg_eye) {
             Some(p) if hurwitz_certificate(&ac, &p) => {}
+            _ => return Err(NotCertified),
+        }
+    }
+    Ok(kept)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn refine_m<T: Real, const N: usize, const MM: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    x: &mut SMatrix<T, N, N>,
+    res: &mut Residual<T, N>,
+    steps: u8,
+    tol: T,
+    certify: bool,
+) -> Result<u8, NotCertified> {
+    let mut kept = 0u8;
+    let mut pending = certify;
+    let mut lu = LyapLu::<T, MM>::new();
+    let mut chord = false;
+    let mut dprev = T::zero();
+    let chord_tol = T::EPSILON.sqrt();
+    let neg_eye = -SMatrix::<T, N, N>::identity();
+    for _ in 0..steps {
+        if res.rel == T::zero() && !pending {
+            break;
+        }
+        let rhs = -res.r;
+        // A chord step converges linearly with a factor estimated by `||D|| / ||D_prev||`;
+        // it is used only if the error it leaves, about that factor times `||D||`, is within
+        // the stopping tolerance, and replaced by a full Newton step otherwise.
+        let chord_d = if chord {
+            match lu.solve::<N, 1>([&rhs]) {
+                Some([d]) if d.norm() * d.norm() <= tol * x.norm() * dprev => Some(d),
+                _ => None,
+            }
+        } else {
+            None
+        };
+        let d = if let Some(d) = chord_d {
+            d
+        } else {
+            let ac = a - s * *x;
+            if pending {
+                let Some([d, p]) = lu.factor_solve::<N, 2>(&ac, [&rhs, &neg_eye]) else {
+                    return Err(NotCertified);
+                };
+                if !hurwitz_certificate(&ac, &p) {
+                    return Err(NotCertified);
+                }
+                pending = false;
+                if res.rel == T::zero() {
+                    break;
+                }
+                d
+            } else {
+                let Some([d]) = lu.factor_solve::<N, 1>(&ac, [&rhs]) else {
+                    break;
+                };
+                d
+            }
+        };
+        let xn = sym(&(*x + d));
+        if !xn.iter().all(|v| v.finite()) {
+            break;
+        }
+        let rn = residual(a, s, q, &xn);
+        if !(rn.rel < res.rel) {
+            break;
+        }
+        *x = xn;
+        *res = rn;
+        kept += 1;
+        let (dn, xnrm) = (d.norm(), x.norm());
+        if dn <= tol * xnrm {
+            break;
+        }
+        chord = dn <= chord_tol * xnrm;
+        dprev = dn;
+    }
+    if pending {
+        // `steps == 0`: certify on its own.
+        let ac = a - s * *x;
+        match lu.factor_solve::<N, 1>(&ac, [&neg_eye]) {
+            Some([p]) if hurwitz_certificate(&ac, &p) => {}
             _ => return Err(NotCertified),
         }
     }
@@ -389,7 +721,7 @@ pub(crate) fn inverse<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> Option<S
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::riccati::schur::eigenvalues;
+    use crate::riccati::schur_n::eigenvalues;
 
     fn certified<const N: usize>(ac: &SMatrix<f64, N, N>) -> bool {
         let neg_eye = -SMatrix::<f64, N, N>::identity();

@@ -1,6 +1,6 @@
 //! Fixed-size real Schur decomposition: Householder Hessenberg reduction followed by the
 //! implicit Francis double-shift QR iteration with deflation (the algorithm of EISPACK
-//! `orthes`/`hqr2`), on `[[T; K]; K]` arrays with a runtime active size `n <= K`.
+//! `orthes`/`hqr2`), on exactly-sized `[[T; K]; K]` arrays (compile-time loop bounds).
 //!
 //! The result is backward stable: the computed quasi-triangular `T` and orthogonal `Z` satisfy
 //! `Z T Z^T = H + E` with `||E|| ~ eps ||H||`. Complex pairs are left as (unstandardised)
@@ -26,67 +26,72 @@ fn sign<T: Real>(a: T, b: T) -> T {
     if b >= T::zero() { a.abs() } else { -a.abs() }
 }
 
-/// Reduces `h[..n][..n]` to upper Hessenberg form by Householder reflections, accumulating
-/// them into `z` (which must hold the identity on entry) when `want_z`.
+/// Reduces `h` to upper Hessenberg form by Householder reflections, accumulating them into
+/// `z` (which must hold the identity on entry) when `want_z`.
 ///
-/// `z` is stored transposed (`z[j][r] = Z[r][j]`, in [`hqr`] too), so that the accumulation
-/// updates contiguous rows and vectorises.
+/// The active size is the array size `K` (callers use exactly-sized arrays, so that every loop
+/// bound is a compile-time constant). `z` is stored transposed (`z[j][r] = Z[r][j]`, in
+/// [`hqr`] too), so that the accumulation updates contiguous rows and vectorises. Both
+/// one-sided updates run along rows (contiguous): `f^T = v^T H` accumulated over rows, then
+/// `H <- H - v f^T / hh`; and `g = H v`, `H <- H - g v^T / hh`.
 pub(crate) fn hessenberg<T: Real, const K: usize>(
     h: &mut Sq<T, K>,
     z: &mut Sq<T, K>,
-    n: usize,
     want_z: bool,
 ) {
-    if n < 3 {
+    if K < 3 {
         return;
     }
-    let mut v = [T::zero(); K];
-    for k in 0..n - 2 {
-        let mut scale = T::zero();
-        for row in h.iter().take(n).skip(k + 1) {
+    let zero = T::zero();
+    for k in 0..K - 2 {
+        let mut scale = zero;
+        for row in h[k + 1..].iter() {
             scale += row[k].abs();
         }
-        if scale == T::zero() {
+        if scale == zero {
             continue;
         }
-        let mut ss = T::zero();
-        for i in k + 1..n {
-            v[i] = h[i][k] / scale;
-            ss += v[i] * v[i];
+        let mut v = [zero; K];
+        let mut ss = zero;
+        for (vi, row) in v[k + 1..].iter_mut().zip(h[k + 1..].iter()) {
+            *vi = row[k] / scale;
+            ss += *vi * *vi;
         }
         let g = -sign(ss.sqrt(), v[k + 1]);
         let hh = ss - v[k + 1] * g;
         v[k + 1] -= g;
-        // From the left: rows k+1..n, columns k+1..n; column k becomes (scale*g, 0, ...).
-        for j in k + 1..n {
-            let mut f = T::zero();
-            for i in k + 1..n {
-                f += v[i] * h[i][j];
+        // From the left: rows k+1.., columns k+1..; column k becomes (scale*g, 0, ...).
+        let mut f = [zero; K];
+        for (row, &vi) in h[k + 1..].iter().zip(v[k + 1..].iter()) {
+            for (fj, &hv) in f[k + 1..].iter_mut().zip(row[k + 1..].iter()) {
+                *fj += vi * hv;
             }
-            f /= hh;
-            for i in k + 1..n {
-                h[i][j] -= f * v[i];
+        }
+        for fj in f[k + 1..].iter_mut() {
+            *fj /= hh;
+        }
+        for (row, &vi) in h[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
+            for (hv, &fj) in row[k + 1..].iter_mut().zip(f[k + 1..].iter()) {
+                *hv -= fj * vi;
             }
+            row[k] = zero;
         }
         h[k + 1][k] = scale * g;
-        for row in h.iter_mut().take(n).skip(k + 2) {
-            row[k] = T::zero();
-        }
-        // From the right: all rows, columns k+1..n.
-        for row in h.iter_mut().take(n) {
-            let mut f = T::zero();
-            for j in k + 1..n {
-                f += row[j] * v[j];
+        // From the right: all rows, columns k+1...
+        for row in h.iter_mut() {
+            let mut f = zero;
+            for (&hv, &vj) in row[k + 1..].iter().zip(v[k + 1..].iter()) {
+                f += hv * vj;
             }
             f /= hh;
-            for j in k + 1..n {
-                row[j] -= f * v[j];
+            for (hv, &vj) in row[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
+                *hv -= f * vj;
             }
         }
         if want_z {
             // `z` holds `Z^T`: `Z^T <- (I - v v^T / hh) Z^T`, contiguous rows (vectorised).
-            let mut f = [T::zero(); K];
-            for (zr, &vj) in z.iter().take(n).skip(k + 1).zip(v.iter().skip(k + 1)) {
+            let mut f = [zero; K];
+            for (zr, &vj) in z[k + 1..].iter().zip(v[k + 1..].iter()) {
                 for (fr, &zv) in f.iter_mut().zip(zr.iter()) {
                     *fr += vj * zv;
                 }
@@ -94,7 +99,7 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
             for fr in f.iter_mut() {
                 *fr /= hh;
             }
-            for (zr, &vj) in z.iter_mut().take(n).skip(k + 1).zip(v.iter().skip(k + 1)) {
+            for (zr, &vj) in z[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
                 for (zv, &fr) in zr.iter_mut().zip(f.iter()) {
                     *zv -= fr * vj;
                 }
@@ -103,26 +108,29 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
     }
 }
 
-/// Francis double-shift QR on the upper Hessenberg `h[..n][..n]`.
+/// Francis double-shift QR on the upper Hessenberg `h` (active size `K`, the array size).
 ///
-/// With `full`, the complete quasi-triangular Schur form is built in `h` and the
-/// transformations are accumulated into `z` (stored transposed, `z[j][r] = Z[r][j]`);
-/// otherwise only the eigenvalues are computed
-/// (transformations restricted to the active window, `z` untouched).
+/// With `full`, the quasi-triangular Schur form is built in `h` and the transformations are
+/// accumulated into `z` (stored transposed, `z[j][r] = Z[r][j]`), but only as far as the
+/// stable eigenvectors need it: once the trailing deflated eigenvalues all have `Re >= 0`
+/// (or are NaN), the row updates stop short of their columns, so those columns of `h` (and
+/// nothing else) are left incomplete. Columns up to the last eigenvalue with `Re < 0` are the
+/// exact Schur form. Otherwise only the eigenvalues are computed (transformations restricted to
+/// the active window, `z` untouched).
 pub(crate) fn hqr<T: Real, const K: usize>(
     h: &mut Sq<T, K>,
     z: &mut Sq<T, K>,
-    n: usize,
     full: bool,
     max_iter: u16,
 ) -> Result<Eigs<T, K>, NoConvergence> {
+    let n = K;
     let mut eig = Eigs { re: [T::zero(); K], im: [T::zero(); K] };
     let zero = T::zero();
     let eps = T::EPSILON;
     let mut norm = zero;
-    for i in 0..n {
-        for j in i.saturating_sub(1)..n {
-            norm += h[i][j].abs();
+    for (i, row) in h.iter().enumerate() {
+        for v in row[i.saturating_sub(1)..].iter() {
+            norm += v.abs();
         }
     }
     if !norm.finite() {
@@ -130,6 +138,9 @@ pub(crate) fn hqr<T: Real, const K: usize>(
     }
     let mut itn = max_iter;
     let mut t = zero;
+    // `full`: columns `cols..` belong to trailing eigenvalues with `Re >= 0` only; they are
+    // never read by the stable eigenvector back-substitution, so row updates skip them.
+    let mut cols = n;
     let mut en = n as isize - 1;
     while en >= 0 {
         let e = en as usize;
@@ -153,6 +164,9 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                 h[e][e] = x + t;
                 eig.re[e] = h[e][e];
                 eig.im[e] = zero;
+                if cols == e + 1 && !(eig.re[e] < zero) {
+                    cols = e;
+                }
                 en -= 1;
                 break;
             }
@@ -181,25 +195,27 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                         let r = (p * p + q * q).sqrt();
                         p /= r;
                         q /= r;
-                        let (j0, i1) = if full { (na, n) } else { (na, e + 1) };
-                        for j in j0..i1 {
-                            let a = h[na][j];
-                            h[na][j] = q * a + p * h[e][j];
-                            h[e][j] = q * h[e][j] - p * a;
+                        let jend = if full { cols } else { e + 1 };
+                        if let [rna, re_, ..] = &mut h[na..] {
+                            for (a, b) in rna[na..jend].iter_mut().zip(re_[na..jend].iter_mut()) {
+                                let v = *a;
+                                *a = q * v + p * *b;
+                                *b = q * *b - p * v;
+                            }
                         }
                         let i0 = if full { 0 } else { l };
-                        for row in h.iter_mut().take(e + 1).skip(i0) {
+                        for row in h[i0..=e].iter_mut() {
                             let a = row[na];
                             row[na] = q * a + p * row[e];
                             row[e] = q * row[e] - p * a;
                         }
                         if full {
-                            let (lo, hi) = z.split_at_mut(e);
-                            let (zna, ze) = (&mut lo[na], &mut hi[0]);
-                            for (a, b) in zna.iter_mut().zip(ze.iter_mut()).take(n) {
-                                let v = *a;
-                                *a = q * v + p * *b;
-                                *b = q * *b - p * v;
+                            if let [zna, ze, ..] = &mut z[na..] {
+                                for (a, b) in zna.iter_mut().zip(ze.iter_mut()) {
+                                    let v = *a;
+                                    *a = q * v + p * *b;
+                                    *b = q * *b - p * v;
+                                }
                             }
                         }
                         h[e][na] = zero;
@@ -210,6 +226,9 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                     eig.im[na] = zz;
                     eig.im[e] = -zz;
                 }
+                if cols == e + 1 && !(eig.re[na] < zero) && !(eig.re[e] < zero) {
+                    cols = na;
+                }
                 en -= 2;
                 break;
             }
@@ -219,8 +238,8 @@ pub(crate) fn hqr<T: Real, const K: usize>(
             if its == 10 || its == 20 {
                 // Exceptional shift.
                 t += x;
-                for i in 0..=e {
-                    h[i][i] -= x;
+                for (i, row) in h[..=e].iter_mut().enumerate() {
+                    row[i] -= x;
                 }
                 let s = h[e][na].abs() + h[na][e - 2].abs();
                 x = c::<T>(0.75) * s;
@@ -258,6 +277,8 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                     h[i][i - 3] = zero;
                 }
             }
+            let jend = if full { cols } else { e + 1 };
+            let i0 = if full { 0 } else { l };
             // Double QR step on rows l..=e, columns m..=e.
             for k in m..e {
                 let notlas = k != na;
@@ -285,26 +306,29 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                 let zz = r / s;
                 q /= p;
                 r /= p;
-                let jend = if full { n } else { e + 1 };
-                let i0 = if full { 0 } else { l };
                 let iend = if e < k + 3 { e } else { k + 3 };
                 if notlas {
-                    for j in k..jend {
-                        let pp = h[k][j] + q * h[k + 1][j] + r * h[k + 2][j];
-                        h[k][j] -= pp * x;
-                        h[k + 1][j] -= pp * y;
-                        h[k + 2][j] -= pp * zz;
+                    if let [r0, r1, r2, ..] = &mut h[k..] {
+                        let it = r0[k..jend].iter_mut().zip(r1[k..jend].iter_mut());
+                        for ((a, b), cc) in it.zip(r2[k..jend].iter_mut()) {
+                            let pp = *a + q * *b + r * *cc;
+                            *a -= pp * x;
+                            *b -= pp * y;
+                            *cc -= pp * zz;
+                        }
                     }
-                    for row in h.iter_mut().take(iend + 1).skip(i0) {
-                        let pp = x * row[k] + y * row[k + 1] + zz * row[k + 2];
-                        row[k] -= pp;
-                        row[k + 1] -= pp * q;
-                        row[k + 2] -= pp * r;
+                    for row in h[i0..=iend].iter_mut() {
+                        if let [a, b, cc, ..] = &mut row[k..] {
+                            let pp = x * *a + y * *b + zz * *cc;
+                            *a -= pp;
+                            *b -= pp * q;
+                            *cc -= pp * r;
+                        }
                     }
                     if full {
                         if let [z0, z1, z2, ..] = &mut z[k..] {
                             let it = z0.iter_mut().zip(z1.iter_mut()).zip(z2.iter_mut());
-                            for ((a, b), cc) in it.take(n) {
+                            for ((a, b), cc) in it {
                                 let pp = x * *a + y * *b + zz * *cc;
                                 *a -= pp;
                                 *b -= pp * q;
@@ -313,19 +337,23 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                         }
                     }
                 } else {
-                    for j in k..jend {
-                        let pp = h[k][j] + q * h[k + 1][j];
-                        h[k][j] -= pp * x;
-                        h[k + 1][j] -= pp * y;
+                    if let [r0, r1, ..] = &mut h[k..] {
+                        for (a, b) in r0[k..jend].iter_mut().zip(r1[k..jend].iter_mut()) {
+                            let pp = *a + q * *b;
+                            *a -= pp * x;
+                            *b -= pp * y;
+                        }
                     }
-                    for row in h.iter_mut().take(iend + 1).skip(i0) {
-                        let pp = x * row[k] + y * row[k + 1];
-                        row[k] -= pp;
-                        row[k + 1] -= pp * q;
+                    for row in h[i0..=iend].iter_mut() {
+                        if let [a, b, ..] = &mut row[k..] {
+                            let pp = x * *a + y * *b;
+                            *a -= pp;
+                            *b -= pp * q;
+                        }
                     }
                     if full {
                         if let [z0, z1, ..] = &mut z[k..] {
-                            for (a, b) in z0.iter_mut().zip(z1.iter_mut()).take(n) {
+                            for (a, b) in z0.iter_mut().zip(z1.iter_mut()) {
                                 let pp = x * *a + y * *b;
                                 *a -= pp;
                                 *b -= pp * q;
@@ -340,20 +368,4 @@ pub(crate) fn hqr<T: Real, const K: usize>(
         }
     }
     Ok(eig)
-}
-
-/// Eigenvalues of a small N x N matrix (Hessenberg + Francis QR, eigenvalues only).
-pub(crate) fn eigenvalues<T: Real, const N: usize>(
-    a: &nalgebra::SMatrix<T, N, N>,
-    max_iter: u16,
-) -> Result<Eigs<T, N>, NoConvergence> {
-    let mut h: Sq<T, N> = [[T::zero(); N]; N];
-    for (i, row) in h.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = a[(i, j)];
-        }
-    }
-    let mut z: Sq<T, N> = [[T::zero(); N]; N];
-    hessenberg(&mut h, &mut z, N, false);
-    hqr(&mut h, &mut z, N, false, max_iter)
 }
