@@ -537,7 +537,7 @@ fn polish(a: &RowMat, s: &RowMat, q: &RowMat, sol: &mut Sol, res: f64, r: RowMat
 /// fixed path when its residual is above [`POLISH_RESIDUAL`] or `X1` was ill-conditioned), the
 /// candidate is polished if that residual is above [`POLISH_RESIDUAL`] or `rcond_x1` is below
 /// the path's threshold, and the returned residual is always a compensated one when it was
-/// computed. There the faer solver's own `f64` refinement is deferred ([`FaerRefine::Deferred`]):
+/// computed. There the faer solver's own `f64` refinement is deferred (`FaerRefine::Deferred`):
 /// the polishing, driven by the compensated residual, refines the eigenvector solution directly,
 /// and only if it cannot reach [`POLISH_RESIDUAL`] is the solve repeated with the solver's
 /// refinement and polished again (the better of the two is kept). An `X` whose residual exceeds

@@ -631,7 +631,7 @@ impl Work {
 /// `25 n^3` flops.
 ///
 /// Returns `None` if `F` is not square, contains NaN or infinities, or the iteration did not
-/// converge within [`SCHUR_ITERS_PER_EIGENVALUE`] iterations per eigenvalue.
+/// converge within `SCHUR_ITERS_PER_EIGENVALUE` iterations per eigenvalue.
 pub fn real_schur(f: MatRef<'_, f64>) -> Option<RealSchur> {
     let nn = f.nrows();
     if f.ncols() != nn || !all_finite(f) {
