@@ -27,6 +27,14 @@ fn tracker<T: Real>(policy: GainPolicy) -> RobustTracker<T> {
     RobustTracker::new(ImmServo::new(ImmParams::<T>::default()).unwrap(), design).unwrap()
 }
 
+/// A measured state near the reference `x`, different every call (`k` counts the calls), so
+/// that no Riccati solve is a repeat of the previous one.
+fn perturbed<T: Real>(x: &SVector<T, 4>, k: &mut u32) -> SVector<T, 4> {
+    *k = k.wrapping_add(1);
+    let d = T::of_f64(f64::from(*k % 64) * 1e-4);
+    x + SVector::from([d, d * T::of_f64(1e4), d * T::of_f64(1e-3), d * T::of_f64(1e-2)])
+}
+
 fn bench_tick<T: Real>(c: &mut Criterion, id: &str, policy: GainPolicy) {
     let mut t = tracker::<T>(policy);
     let z = T::zero();
@@ -34,11 +42,7 @@ fn bench_tick<T: Real>(c: &mut Criterion, id: &str, policy: GainPolicy) {
     let mut k = 0u32;
     c.bench_function(id, |b| {
         b.iter(|| {
-            // a measured state near the reference, different every tick
-            k = k.wrapping_add(1);
-            let d = T::of_f64(f64::from(k % 64) * 1e-4);
-            let x: SVector<T, 4> = r.x
-                + SVector::from([d, d * T::of_f64(1e4), d * T::of_f64(1e-3), d * T::of_f64(1e-2)]);
+            let x = perturbed(&r.x, &mut k);
             black_box(t.update(black_box(&x), black_box(&r)))
         })
     });
@@ -63,10 +67,7 @@ fn bench_estimating<T: Real>(c: &mut Criterion, id: &str) {
     let mut k = 0u32;
     c.bench_function(id, |b| {
         b.iter(|| {
-            k = k.wrapping_add(1);
-            let d = T::of_f64(f64::from(k % 64) * 1e-4);
-            let x: SVector<T, 4> = r.x
-                + SVector::from([d, d * T::of_f64(1e4), d * T::of_f64(1e-3), d * T::of_f64(1e-2)]);
+            let x = perturbed(&r.x, &mut k);
             black_box(t.update(black_box(&x), black_box(&s)))
         })
     });

@@ -57,12 +57,13 @@ impl<T: Real> EstimatingDesign<T> {
     }
 }
 
-/// Default input weight of the estimating design: 5x the paper's `r = 0.1`, i.e. about 2.2x
-/// lower feedback gains. The paper's gains (poles near -1000 1/s) drive the saturated loop
-/// into a limit cycle after a sudden load step and amplify sensor noise; `r = 0.5` was the best
-/// compromise over the robustness report's cases (vd1 velocity RMSE, mm/s, r = 0.1 / 0.5 / 2:
-/// FL+mass mismatch 0.31 / 0.50 / 0.73, +3 kN step 76 / 23 / 17, sensor noise 0.57 / 0.28 /
-/// 0.15, 50 ms load ramp - / 0.76 / 1.08).
+/// Default input weight of the estimating design: 5x the paper's `r = 0.1`; its ZOH gain at
+/// 0.5 ms has about half the paper's velocity gain (87.7 vs 174 V/(m/s)). The paper's gains
+/// (poles near -1000 1/s) drive the saturated loop into a limit cycle after a sudden load step
+/// and amplify sensor noise; `r = 0.5` was the best compromise over the robustness report's
+/// cases (tuning runs, vd1 velocity RMSE in mm/s for r = 0.1 / 0.5 / 2, noise seed 3:
+/// FL+mass mismatch 0.31 / 0.50 / 0.73, +3 kN step 76 / 23 / 17, sensor noise 0.58 / 0.28 /
+/// 0.15, 50 ms load ramp not run / 0.76 / 1.08).
 pub const ROBUST_DEFAULT_R: f64 = 0.5;
 
 /// Default [`EstimatingDesign::load_bandwidth`] \[rad/s\].

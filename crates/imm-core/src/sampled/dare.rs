@@ -151,8 +151,8 @@ pub fn spectral_radius<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> T {
 /// `W = I + G H`, `A' = A W^-1 A`, `G' = G + A W^-1 G A^T`, `H' = H + A^T H W^-1 A`;
 /// `H_k` converges quadratically to `X` (the horizon doubles every step), typically in 8-14
 /// steps; then up to two Newton (Hewer) steps, each a Stein equation solved by Smith's
-/// doubling, are kept if they lower the residual. No eigenvalue problem is solved, so it runs in a few microseconds for `N = 4` and
-/// uses a fixed, small stack. The result is accepted only with a relative residual below
+/// doubling, are kept if they lower the residual (the filter DARE of the injection axis: 11
+/// doubling steps). No eigenvalue problem is solved, and the stack use is fixed and small. The result is accepted only with a relative residual below
 /// [`DareOptions::residual_tol`] (f64: 3e-17 for the filter DARE of the scaled injection axis
 /// at 0.5 ms; within 3e-12 of scipy's `solve_discrete_are` on its control DARE, and 4e-11 on
 /// random systems, `tests/sampled.rs`) and a Schur-stable closed loop.

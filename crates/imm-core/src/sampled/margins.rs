@@ -50,8 +50,8 @@ fn bisect<T: Real>(mut good: T, mut bad: T, is_good: impl Fn(T) -> bool) -> T {
 }
 
 /// The ZOH margins of gain `k` at period `ts`: spectral radius and the gain-factor interval of
-/// stability, found by bisection on the [`spectral_radius`] estimate (its accuracy, 0.3 %,
-/// bounds that of the interval's ends). `None` if the discretisation fails or the loop is
+/// stability, found by bisection on the [`spectral_radius`] estimate (its bias, `kappa^(2^-40)`,
+/// bounds the accuracy of the interval's ends). `None` if the discretisation fails or the loop is
 /// unstable at `alpha = 1`.
 pub fn zoh_margins<T: Real, const N: usize, const M: usize>(
     a: &SMatrix<T, N, N>,

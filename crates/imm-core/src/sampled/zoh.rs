@@ -47,8 +47,9 @@ const TAYLOR_ORDER: usize = 12;
 /// chosen so that `||A tau||_1 <= 1/2`, `Psi(tau)` is a 12-term Taylor series and
 /// `Phi(tau) = I + A Psi(tau)`; then `s` times `Psi(2t) = (I + Phi(t)) Psi(t)`,
 /// `Phi(2t) = Phi(t)^2`. Finally `Gamma = Psi(ts) B`. Relative accuracy about
-/// `2^s * eps * cond`, i.e. 1e-14 in f64 and 1e-6 in f32 for the scaled injection axis at
-/// `ts = 1 ms` (`s = 3`).
+/// `2^s * eps * cond`; measured against scipy's `expm` of the block matrix
+/// (`tests/sampled.rs`): 1.4e-16 / 3.9e-16 for the scaled injection axis at 0.5 / 1 ms
+/// (`s = 2, 3`), at most 4.3e-14 on random systems.
 ///
 /// # Errors
 /// [`ZohError`] for non-finite data, `ts <= 0` or an exponent too large to represent.
