@@ -4,7 +4,7 @@
 //! Run with `--nocapture` to see the table of forward errors.
 
 use imm_control::core::riccati::{
-    Options, hinf_quadratic, lqr_quadratic, min_rho, refine_care, solve_care,
+    Options, RiccatiError, hinf_quadratic, lqr_quadratic, min_rho, refine_care, solve_care,
 };
 use nalgebra::SMatrix;
 
@@ -50,12 +50,16 @@ struct Errs {
     f32_cold: Option<f64>,
 }
 
+/// Condition number above which `f32` (eps 1.2e-7) cannot resolve `X` at all: `cond * eps >= 1`.
+const F32_HOPELESS_COND: f64 = 1.0 / f32::EPSILON as f64;
+
 fn run<const N: usize>(
     a: &DMatrix<f64>,
     s: &DMatrix<f64>,
     q: &DMatrix<f64>,
     xr: &DMatrix<f64>,
     f32_too: bool,
+    cond: f64,
 ) -> Result<Errs, String> {
     let (a, s, q, xr) = (fixed::<N, N>(a), fixed::<N, N>(s), fixed::<N, N>(q), fixed::<N, N>(xr));
     let o = Options::default();
@@ -64,10 +68,14 @@ fn run<const N: usize>(
     let warm = refine_care(&a, &s, &q, &(xr * 1.001), &o).map_err(|e| format!("warm: {e}"))?;
     let f64_warm = (warm.x - xr).norm() / xr.norm();
     let f32_cold = if f32_too {
-        let s32 =
-            solve_care(&a.cast::<f32>(), &s.cast::<f32>(), &q.cast::<f32>(), &Options::default())
-                .map_err(|e| format!("f32: {e}"))?;
-        Some((s32.x.cast::<f64>() - xr).norm() / xr.norm())
+        match solve_care(&a.cast::<f32>(), &s.cast::<f32>(), &q.cast::<f32>(), &Options::default())
+        {
+            Ok(s32) => Some((s32.x.cast::<f64>() - xr).norm() / xr.norm()),
+            // Beyond 1 / eps_f32 the f32 problem carries no correct digit: refusing it is the
+            // right answer (NaN in the table), returning an X would not be.
+            Err(RiccatiError::ResidualTooLarge) if cond > F32_HOPELESS_COND => Some(f64::NAN),
+            Err(e) => return Err(format!("f32: {e}")),
+        }
     } else {
         None
     };
@@ -81,16 +89,17 @@ fn dispatch(
     q: &DMatrix<f64>,
     x: &DMatrix<f64>,
     f32_too: bool,
+    cond: f64,
 ) -> Result<Errs, String> {
     match n {
-        1 => run::<1>(a, s, q, x, f32_too),
-        2 => run::<2>(a, s, q, x, f32_too),
-        3 => run::<3>(a, s, q, x, f32_too),
-        4 => run::<4>(a, s, q, x, f32_too),
-        5 => run::<5>(a, s, q, x, f32_too),
-        6 => run::<6>(a, s, q, x, f32_too),
-        7 => run::<7>(a, s, q, x, f32_too),
-        8 => run::<8>(a, s, q, x, f32_too),
+        1 => run::<1>(a, s, q, x, f32_too, cond),
+        2 => run::<2>(a, s, q, x, f32_too, cond),
+        3 => run::<3>(a, s, q, x, f32_too, cond),
+        4 => run::<4>(a, s, q, x, f32_too, cond),
+        5 => run::<5>(a, s, q, x, f32_too, cond),
+        6 => run::<6>(a, s, q, x, f32_too, cond),
+        7 => run::<7>(a, s, q, x, f32_too, cond),
+        8 => run::<8>(a, s, q, x, f32_too, cond),
         _ => Err("bad n".into()),
     }
 }
@@ -112,7 +121,7 @@ fn fixtures_forward_error() {
         let scipy =
             if c["x_scipy"].is_null() { f64::NAN } else { rel_diff(&mat(&c["x_scipy"]), &xr) };
         let f32_too = group == "imm_scaled" || group == "random";
-        match dispatch(n, &a, &s, &q, &xr, f32_too) {
+        match dispatch(n, &a, &s, &q, &xr, f32_too, cond) {
             Ok(e) => {
                 eprintln!(
                     "{name:<26} {cond:>9.1e} {:>10.2e} {:>10.2e} {scipy:>10.2e} {:>10.2e}",
@@ -156,7 +165,9 @@ fn carex_1_3_and_1_4() {
         let name = e["name"].as_str().unwrap();
         let n = e["n"].as_u64().unwrap() as usize;
         let (a, g, q, xr) = (mat(&e["A"]), mat(&e["G"]), mat(&e["Q"]), mat(&e["X_ref"]));
-        let errs = dispatch(n, &a, &g, &q, &xr, true).unwrap_or_else(|m| panic!("{name}: {m}"));
+        // cond 0: an f32 refusal is a failure here (CAREX 1.3 and 1.4 are well conditioned).
+        let errs =
+            dispatch(n, &a, &g, &q, &xr, true, 0.0).unwrap_or_else(|m| panic!("{name}: {m}"));
         eprintln!(
             "{name}: f64 {:.2e}, warm {:.2e}, f32 {:.2e}",
             errs.f64_cold,

@@ -13,8 +13,10 @@
 //! 2. Symplectic power-of-two diagonal balancing of `H = [[A, -S], [-Q, -A^T]]`.
 //! 3. Real Schur form `H = Z T Z^T`: Householder Hessenberg reduction and implicit Francis
 //!    double-shift QR with deflation, on exactly `2N x 2N` arrays (one monomorphised size per
-//!    `N`, compile-time loop bounds). Columns of `T` that belong only to trailing eigenvalues
-//!    with `Re >= 0` are not updated (step 5 never reads them).
+//!    `N`, compile-time loop bounds). A trailing `2 x 2` with real eigenvalues shifts twice at
+//!    the one nearer its corner (LAPACK's rule), since the Hamiltonian's `+-l` pairs defeat the
+//!    pair of shifts. Columns of `T` that belong only to trailing eigenvalues with `Re >= 0`
+//!    are not updated (step 5 never reads them).
 //! 4. Exactly `N` eigenvalues must have `Re < -imag_axis_tol ||H||_1` (and none may lie within
 //!    that distance of the axis).
 //! 5. Eigenvectors of the stable eigenvalues by back-substitution on `T`, mapped by `Z`; a
@@ -25,11 +27,16 @@
 //!    falls); once a correction is below `sqrt(eps) ||X||`, the next step reuses the previous
 //!    Lyapunov factorisation (a chord step), but only if its estimated remaining error
 //!    `||D||^2 / ||D_prev||` is within `refine_tol ||X||`, else a full Newton step is taken
-//!    (see `newton::refine`).
-//! 8. Acceptance: relative residual `<= residual_tol`, `max Re eig(A - S X) < 0` (eigenvalues by
-//!    the same QR algorithm, eigenvalues-only mode on `N x N`, `schur_n`), optionally `X > 0`.
-//!    Anything else is a named [`RiccatiError`]. `min_eig_x` comes from a symmetric tridiagonal QL iteration
-//!    (accurate to about `10 N eps ||X||_2`, see `symeig`).
+//!    (see `newton::refine`). The first factorisation also solves `Ac^T P + P Ac = -I` for a
+//!    Lyapunov certificate of `Ac = A - S X0` (see below).
+//! 8. Acceptance: relative residual `<= residual_tol` (on the caller's data; derived exactly from
+//!    the balanced one, see `newton::Residual::unbalanced_rel`); `A - S X` Hurwitz, proven by the
+//!    certificate of step 7 carried over to the final `X` (`newton::Certificate::covers`; the
+//!    reported closed-loop eigenvalues are then the Hamiltonian's stable ones), or else by
+//!    `max Re eig(A - S X) < 0` (the same QR algorithm, eigenvalues only, on exact `N x N`
+//!    arrays, `schur::eigenvalues`); optionally `X > 0`. Anything else is a named
+//!    [`RiccatiError`]. `min_eig_x` comes from a symmetric tridiagonal QL iteration (accurate to
+//!    about `10 N eps ||X||_2`, see `symeig`).
 //!
 //! [`refine_care`] (warm start) replaces steps 2-6 by a given `X0` (for instance the previous
 //! control tick's solution): it checks that `A - S X0` is Hurwitz, runs Newton-Kleinman, applies
@@ -41,7 +48,7 @@
 //! Lyapunov residual is below 1/2 including its rounding bound, which proves `Re l < 0` for
 //! every eigenvalue `l` of `Ac` (Lyapunov's theorem; details at `newton::hurwitz_certificate`).
 //! A Hurwitz `Ac` too ill-conditioned to certify only costs a fallback to the cold solve. The
-//! returned `X` still passes the full step-8 acceptance (residual and eigenvalue Hurwitz test of
+//! returned `X` still passes the step-8 acceptance (residual and eigenvalue Hurwitz test of
 //! `A - S X`) either way.
 //!
 //! # Accuracy
@@ -50,13 +57,14 @@
 //! recover as far as the Riccati equation's own condition number allows. Measured forward
 //! relative errors `||X - X_ref||_F / ||X_ref||_F` against 60-digit mpmath references
 //! (`tests/riccati_fixtures.rs`):
-//! - `f64`: <= 1e-14 on random problems N = 1..8 with condition <= 1e4, 7e-11 at condition 6e9;
-//!   <= 4e-16 on the scaled IMM design at four operating points and rho = 12..100; <= 2e-16 on the
-//!   same design in SI units (condition 2e25, handled by the symplectic balancing); 3e-16 and
-//!   2e-16 on CAREX 1.3 and 1.4.
-//! - `f32`: <= 2e-7 on the scaled IMM design, 2e-8 / 3e-7 on CAREX 1.3 / 1.4, ~1e-7..5e-6 on
-//!   random problems with condition <= 1e4, but only ~1e-3..1e-1 at condition 1e8..1e10: in `f32`
-//!   expect about `1e-7 * cond` and design in scaled states (model.md section 6).
+//! - `f64`: <= 1e-14 on random problems N = 1..8 with condition <= 1e4, 4e-11 at condition 6e9;
+//!   <= 4e-16 on the scaled IMM design at four operating points and rho = 12..100; <= 6e-16 on the
+//!   same design in SI units (condition 2e25, handled by the symplectic balancing); 2e-16 on
+//!   CAREX 1.3 and 1.4.
+//! - `f32`: <= 3e-7 on the scaled IMM design, 3e-7 on CAREX 1.3 and 1.4, ~6e-8..8e-6 on random
+//!   problems with condition <= 1.4e4, 2e-3 at condition 3e8, and at condition 6e9 (beyond
+//!   `1 / eps`) a refusal (`ResidualTooLarge`): in `f32` expect about `1e-7 * cond` and design in
+//!   scaled states (model.md section 6).
 //!
 //! # Workspace
 //! Everything lives on the stack: two `2N x 2N` arrays for the Schur form, `N x N` matrices, and
@@ -70,7 +78,6 @@ mod newton;
 mod options;
 mod rho;
 mod schur;
-mod schur_n;
 mod symeig;
 pub use error::RiccatiError;
 pub use options::{Diagnostics, Options, RhoBracket, Solution};
@@ -177,7 +184,7 @@ fn cold<T: Real, const N: usize, const K: usize>(
         return Err(RiccatiError::NonFinite);
     }
     schur::hessenberg(&mut h, &mut z, true);
-    let eig = schur::hqr(&mut h, &mut z, true, opts.max_schur_iterations)
+    let eig = schur::hqr(&mut h, &mut z, true, true, opts.max_schur_iterations)
         .map_err(|_| RiccatiError::SchurNotConverged)?;
     let basis = eigvec::stable_basis::<T, N, K>(&h, &z, &eig, hnorm, opts.imag_axis_tol)?;
     // X X1 = X2  <=>  X1^T X^T = X2^T.
@@ -200,7 +207,7 @@ fn cold<T: Real, const N: usize, const K: usize>(
     if !all_finite(&xb) {
         return Err(RiccatiError::NonFinite);
     }
-    finish(a, s, q, &bal, xb, opts.max_refinement_steps, rcond, Some(basis.eig), false, opts)
+    finish(q, &bal, xb, opts.max_refinement_steps, rcond, Some(basis.eig), false, opts)
 }
 
 /// Refines a warm-start `x0` (e.g. the previous control tick's solution) by Newton-Kleinman.
@@ -234,7 +241,7 @@ pub fn refine_care<T: Real, const N: usize>(
     // `newton::hurwitz_certificate`), sharing the factorisation of the first Newton step, and
     // fails if it cannot.
     let steps = if opts.max_refinement_steps == 0 { 1 } else { opts.max_refinement_steps };
-    if let Ok(sol) = finish(a, &s_sym, &q_sym, &bal, xb, steps, T::one(), None, true, opts) {
+    if let Ok(sol) = finish(&q_sym, &bal, xb, steps, T::one(), None, true, opts) {
         return Ok(sol);
     }
     solve_care(a, &s_sym, &q_sym, opts)
@@ -243,8 +250,6 @@ pub fn refine_care<T: Real, const N: usize>(
 /// Newton refinement in balanced coordinates, unbalancing, and the acceptance checks.
 #[allow(clippy::too_many_arguments)]
 fn finish<T: Real, const N: usize>(
-    a: &SMatrix<T, N, N>,
-    s: &SMatrix<T, N, N>,
     q: &SMatrix<T, N, N>,
     bal: &Balanced<T, N>,
     mut xb: SMatrix<T, N, N>,
@@ -255,29 +260,39 @@ fn finish<T: Real, const N: usize>(
     opts: &Options<T>,
 ) -> Result<Solution<T, N>, RiccatiError> {
     let mut res_b = residual(&bal.a, &bal.s, &bal.q, &xb);
-    let kept = refine(&bal.a, &bal.s, &bal.q, &mut xb, &mut res_b, steps, opts.refine_tol, certify)
-        .map_err(|_| RiccatiError::NotStabilizing)?;
+    let mut cert = None;
+    let kept = refine(
+        &bal.a,
+        &bal.s,
+        &bal.q,
+        &mut xb,
+        &mut res_b,
+        steps,
+        opts.refine_tol,
+        certify,
+        &mut cert,
+    )
+    .map_err(|_| RiccatiError::NotStabilizing)?;
     let x = SMatrix::<T, N, N>::from_fn(|i, j| xb[(i, j)] / (bal.d[i] * bal.d[j]));
     let x = sym(&x);
     if !all_finite(&x) {
         return Err(RiccatiError::NonFinite);
     }
-    let res = residual(a, s, q, &x).rel;
+    let res = res_b.unbalanced_rel(q, &bal.d);
     if !(res <= opts.residual_tol) {
         return Err(RiccatiError::ResidualTooLarge);
     }
-    let ac = bal.a - bal.s * xb;
-    let cl = schur_n::eigenvalues(&ac, opts.max_schur_iterations)
-        .map_err(|_| RiccatiError::SchurNotConverged)?;
-    let mut max_re = -T::MAX;
-    for &v in cl.re.iter() {
-        if !v.finite() {
-            return Err(RiccatiError::NonFinite);
+    // Hurwitz test of the returned X: the cold start's Lyapunov certificate of the first
+    // Newton step, carried over to the final X (`Certificate::covers`), with the Hamiltonian's
+    // stable eigenvalues as the closed-loop ones; otherwise the eigenvalues of A - S X.
+    let certified = cert.as_ref().is_some_and(|c| c.covers(&bal.s, &xb));
+    let (max_re, stable_eigenvalues) = match hamiltonian_eig {
+        Some(e) if certified => {
+            let max_re = e.iter().fold(-T::MAX, |m, v| if v.re > m { v.re } else { m });
+            (max_re, e)
         }
-        if v > max_re {
-            max_re = v;
-        }
-    }
+        _ => closed_loop_eigenvalues(&(bal.a - bal.s * xb), opts)?,
+    };
     if !(max_re < T::zero()) {
         return Err(RiccatiError::NotStabilizing);
     }
@@ -285,16 +300,6 @@ fn finish<T: Real, const N: usize>(
     if opts.require_positive_definite && !(min_eig_x > T::zero()) {
         return Err(RiccatiError::NotPositiveDefinite);
     }
-    let stable_eigenvalues = match hamiltonian_eig {
-        Some(e) => e,
-        None => {
-            let mut e = [Complex::new(T::zero(), T::zero()); N];
-            for (k, v) in e.iter_mut().enumerate() {
-                *v = Complex::new(cl.re[k], cl.im[k]);
-            }
-            e
-        }
-    };
     Ok(Solution {
         x,
         diagnostics: Diagnostics {
@@ -306,4 +311,27 @@ fn finish<T: Real, const N: usize>(
             stable_eigenvalues,
         },
     })
+}
+
+/// The largest real part and the eigenvalues of the closed loop `ac` (Francis QR,
+/// eigenvalues only).
+#[allow(clippy::type_complexity)]
+fn closed_loop_eigenvalues<T: Real, const N: usize>(
+    ac: &SMatrix<T, N, N>,
+    opts: &Options<T>,
+) -> Result<(T, [Complex<T>; N]), RiccatiError> {
+    let cl = schur::eigenvalues(ac, opts.max_schur_iterations)
+        .map_err(|_| RiccatiError::SchurNotConverged)?;
+    let mut max_re = -T::MAX;
+    let mut e = [Complex::new(T::zero(), T::zero()); N];
+    for (k, v) in e.iter_mut().enumerate() {
+        if !(cl.re[k].finite() && cl.im[k].finite()) {
+            return Err(RiccatiError::NonFinite);
+        }
+        if cl.re[k] > max_re {
+            max_re = cl.re[k];
+        }
+        *v = Complex::new(cl.re[k], cl.im[k]);
+    }
+    Ok((max_re, e))
 }

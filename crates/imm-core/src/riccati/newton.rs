@@ -9,15 +9,55 @@
 //! [`refine`]).
 //!
 //! The warm start's Hurwitz test of `A - S X0` is a Lyapunov certificate
-//! ([`hurwitz_certificate`]) that reuses the first Newton step's factorisation.
+//! ([`hurwitz_certificate`]) that reuses the first Newton step's factorisation; the cold start
+//! computes the same certificate opportunistically and carries it over to the final `X`
+//! ([`Certificate::covers`]).
 
 use crate::scalar::Real;
 use nalgebra::SMatrix;
 
-/// A residual matrix and its relative size.
+/// A residual matrix, its relative size and the terms that size is relative to.
 pub(crate) struct Residual<T, const N: usize> {
     pub r: SMatrix<T, N, N>,
     pub rel: T,
+    /// `A^T X`.
+    pub atx: SMatrix<T, N, N>,
+    /// `X S X`.
+    pub xsx: SMatrix<T, N, N>,
+}
+
+/// `||R||_F / den` as in [`residual`]: 0 for a zero `R`, `T::MAX` for a zero `den` otherwise.
+fn relative<T: Real>(num: T, den: T) -> T {
+    if den > T::zero() {
+        num / den
+    } else if num == T::zero() {
+        T::zero()
+    } else {
+        T::MAX
+    }
+}
+
+impl<T: Real, const N: usize> Residual<T, N> {
+    /// The relative residual of `X = D^-1 Xb D^-1` on the unbalanced data `(A, S, Q)`, from
+    /// this residual of the balanced `Xb` (`Ab = D^-1 A D`, `Sb = D^-1 S D^-1`, `Qb = D Q D`,
+    /// `D = diag(d)` of powers of two). Every product term of `Ab^T Xb` and `Xb Sb Xb` is the
+    /// unbalanced one times `d_i d_j`, exactly, so dividing by `d_i d_j` gives bit for bit the
+    /// residual evaluated on the unbalanced data (barring underflow to subnormals), without
+    /// the second evaluation. `q` is the unbalanced `Q`.
+    pub(crate) fn unbalanced_rel(&self, q: &SMatrix<T, N, N>, d: &nalgebra::SVector<T, N>) -> T {
+        let (mut nr, mut na, mut nx) = (T::zero(), T::zero(), T::zero());
+        for j in 0..N {
+            for i in 0..N {
+                let w = T::one() / (d[i] * d[j]);
+                let (r, p, m) = (self.r[(i, j)] * w, self.atx[(i, j)] * w, self.xsx[(i, j)] * w);
+                nr += r * r;
+                na += p * p;
+                nx += m * m;
+            }
+        }
+        let two = T::one() + T::one();
+        relative(nr.sqrt(), q.norm() + two * na.sqrt() + nx.sqrt())
+    }
 }
 
 /// `(M + M^T)/2`.
@@ -38,16 +78,8 @@ pub(crate) fn residual<T: Real, const N: usize>(
     let xsx = x * (s * x);
     let r = sym(&(p + p.transpose() - xsx + q));
     let two = T::one() + T::one();
-    let den = q.norm() + two * p.norm() + xsx.norm();
-    let num = r.norm();
-    let rel = if den > T::zero() {
-        num / den
-    } else if num == T::zero() {
-        T::zero()
-    } else {
-        T::MAX
-    };
-    Residual { r, rel }
+    let rel = relative(r.norm(), q.norm() + two * p.norm() + xsx.norm());
+    Residual { r, rel, atx: p, xsx }
 }
 
 #[inline(always)]
@@ -403,6 +435,29 @@ fn unpack<T: Real, const N: usize, const MM: usize, const R: usize>(
 /// The Hurwitz certificate of `Ac` failed (the warm start is not known to be stabilising).
 pub(crate) struct NotCertified;
 
+/// A proof that `A - S X0` is Hurwitz: `P` solves `(A - S X0)^T P + P (A - S X0) = -I` and
+/// passed [`hurwitz_certificate`] (so `Ac^T P + P Ac = -(I - E)` with `||E||_2 <= 1/2` and
+/// `P > 0`).
+pub(crate) struct Certificate<T, const N: usize> {
+    pub p: SMatrix<T, N, N>,
+    pub x0: SMatrix<T, N, N>,
+}
+
+impl<T: Real, const N: usize> Certificate<T, N> {
+    /// `true` if the certificate extends to `A - S X`: with `F = S (X - X0)`,
+    /// `(Ac0 - F)^T P + P (Ac0 - F) = -(I - E + F^T P + P F)` and
+    /// `||F^T P + P F||_2 <= 2 ||P||_F ||F||_F`, so `2 ||P||_F ||F||_F <= 1/4` (the computed
+    /// norms carry relative errors of a few `N eps`, far inside the factor 2 left to the
+    /// bound `1/2`) keeps the bracket positive definite and `A - S X` Hurwitz (Lyapunov).
+    pub fn covers(&self, s: &SMatrix<T, N, N>, x: &SMatrix<T, N, N>) -> bool {
+        let f = s * (x - self.x0);
+        let two = T::one() + T::one();
+        let quarter = T::one() / (two * two);
+        let bound = two * self.p.norm() * f.norm();
+        bound.finite() && bound <= quarter
+    }
+}
+
 /// `true` if `p`, a computed solution of `Ac^T P + P Ac = -I`, proves that `Ac` is Hurwitz.
 ///
 /// Lyapunov's theorem: if `P > 0` and `Ac^T P + P Ac = -C` with `C > 0`, then for every
@@ -477,6 +532,11 @@ pub(crate) fn cholesky_pd<T: Real, const N: usize>(p: &SMatrix<T, N, N>, delta: 
 /// reaches the same round-off floor as the Newton step) and otherwise discarded for a full
 /// Newton step. The guard applies to either.
 ///
+/// Also without `certify`, the first Newton step's factorisation solves `Ac^T P + P Ac = -I`
+/// as a second right-hand side, and if [`hurwitz_certificate`] accepts `(Ac, P)`, `cert` is
+/// set: [`Certificate::covers`] then proves the final closed loop Hurwitz without an
+/// eigenvalue computation.
+///
 /// With `certify`, `A - S X` (the initial `x`) must first pass [`hurwitz_certificate`]: its
 /// Lyapunov equation with right-hand side `-I` is solved together with the first Newton
 /// correction (same operator, one factorisation), and [`NotCertified`] is returned if the
@@ -491,6 +551,7 @@ pub(crate) fn refine<T: Real, const N: usize>(
     steps: u8,
     tol: T,
     certify: bool,
+    cert: &mut Option<Certificate<T, N>>,
 ) -> Result<u8, NotCertified> {
     if certify {
         return refine_certified(a, s, q, x, res, steps, tol);
@@ -498,14 +559,14 @@ pub(crate) fn refine<T: Real, const N: usize>(
     // The packed Lyapunov system has exactly `N(N+1)/2` unknowns: one monomorphised size per
     // `N`, so that every loop bound of its factorisation is a compile-time constant.
     match N {
-        1 => refine_m::<T, N, 1>(a, s, q, x, res, steps, tol, certify),
-        2 => refine_m::<T, N, 3>(a, s, q, x, res, steps, tol, certify),
-        3 => refine_m::<T, N, 6>(a, s, q, x, res, steps, tol, certify),
-        4 => refine_m::<T, N, 10>(a, s, q, x, res, steps, tol, certify),
-        5 => refine_m::<T, N, 15>(a, s, q, x, res, steps, tol, certify),
-        6 => refine_m::<T, N, 21>(a, s, q, x, res, steps, tol, certify),
-        7 => refine_m::<T, N, 28>(a, s, q, x, res, steps, tol, certify),
-        _ => refine_m::<T, N, 36>(a, s, q, x, res, steps, tol, certify),
+        1 => refine_m::<T, N, 1>(a, s, q, x, res, steps, tol, cert),
+        2 => refine_m::<T, N, 3>(a, s, q, x, res, steps, tol, cert),
+        3 => refine_m::<T, N, 6>(a, s, q, x, res, steps, tol, cert),
+        4 => refine_m::<T, N, 10>(a, s, q, x, res, steps, tol, cert),
+        5 => refine_m::<T, N, 15>(a, s, q, x, res, steps, tol, cert),
+        6 => refine_m::<T, N, 21>(a, s, q, x, res, steps, tol, cert),
+        7 => refine_m::<T, N, 28>(a, s, q, x, res, steps, tol, cert),
+        _ => refine_m::<T, N, 36>(a, s, q, x, res, steps, tol, cert),
     }
 }
 
@@ -574,6 +635,8 @@ fn refine_certified<T: Real, const N: usize>(
     Ok(kept)
 }
 
+/// The cold-start path of [`refine`]: Newton and chord steps on one `MM = N(N+1)/2` LU
+/// buffer, with the opportunistic certificate of the first factorisation.
 #[allow(clippy::too_many_arguments)]
 fn refine_m<T: Real, const N: usize, const MM: usize>(
     a: &SMatrix<T, N, N>,
@@ -583,17 +646,17 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
     res: &mut Residual<T, N>,
     steps: u8,
     tol: T,
-    certify: bool,
+    cert: &mut Option<Certificate<T, N>>,
 ) -> Result<u8, NotCertified> {
     let mut kept = 0u8;
-    let mut pending = certify;
+    let mut first = true;
     let mut lu = LyapLu::<T, MM>::new();
     let mut chord = false;
     let mut dprev = T::zero();
     let chord_tol = T::EPSILON.sqrt();
     let neg_eye = -SMatrix::<T, N, N>::identity();
     for _ in 0..steps {
-        if res.rel == T::zero() && !pending {
+        if res.rel == T::zero() {
             break;
         }
         let rhs = -res.r;
@@ -612,16 +675,13 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
             d
         } else {
             let ac = a - s * *x;
-            if pending {
+            if first {
+                first = false;
                 let Some([d, p]) = lu.factor_solve::<N, 2>(&ac, [&rhs, &neg_eye]) else {
-                    return Err(NotCertified);
-                };
-                if !hurwitz_certificate(&ac, &p) {
-                    return Err(NotCertified);
-                }
-                pending = false;
-                if res.rel == T::zero() {
                     break;
+                };
+                if hurwitz_certificate(&ac, &p) {
+                    *cert = Some(Certificate { p, x0: *x });
                 }
                 d
             } else {
@@ -648,14 +708,6 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
         }
         chord = dn <= chord_tol * xnrm;
         dprev = dn;
-    }
-    if pending {
-        // `steps == 0`: certify on its own.
-        let ac = a - s * *x;
-        match lu.factor_solve::<N, 1>(&ac, [&neg_eye]) {
-            Some([p]) if hurwitz_certificate(&ac, &p) => {}
-            _ => return Err(NotCertified),
-        }
     }
     Ok(kept)
 }
@@ -721,7 +773,7 @@ pub(crate) fn inverse<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> Option<S
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::riccati::schur_n::eigenvalues;
+    use crate::riccati::schur::eigenvalues;
 
     fn certified<const N: usize>(ac: &SMatrix<f64, N, N>) -> bool {
         let neg_eye = -SMatrix::<f64, N, N>::identity();
@@ -744,6 +796,40 @@ mod tests {
 
     fn pair(re: f64, im: f64) -> SMatrix<f64, 2, 2> {
         SMatrix::<f64, 2, 2>::new(re, im, -im, re)
+    }
+
+    #[test]
+    fn unbalanced_residual_is_exact() {
+        // Balanced data Ab = D^-1 A D, Sb = D^-1 S D^-1, Qb = D Q D, Xb = D X D with powers of
+        // two: the derived residual equals the direct evaluation on (A, S, Q, X) bit for bit.
+        let a = SMatrix::<f64, 3, 3>::new(-1.3, 2.1e3, 0.7, 1e-4, -0.2, 5.0, 3.0, -1e2, -7.0);
+        let s = SMatrix::<f64, 3, 3>::new(2.0, 0.1, 3e4, 0.1, 1e-3, 0.0, 3e4, 0.0, 5e8);
+        let q = SMatrix::<f64, 3, 3>::new(1e-2, 0.0, 0.1, 0.0, 4.0, 0.0, 0.1, 0.0, 9e3);
+        let x = SMatrix::<f64, 3, 3>::new(0.3, 1e-3, 2e-5, 1e-3, 7.0, -1e-2, 2e-5, -1e-2, 1e-6);
+        let d = nalgebra::SVector::<f64, 3>::from([1.0 / 64.0, 8.0, 1024.0]);
+        let ab = SMatrix::<f64, 3, 3>::from_fn(|i, j| a[(i, j)] * d[j] / d[i]);
+        let sb = SMatrix::<f64, 3, 3>::from_fn(|i, j| s[(i, j)] / (d[i] * d[j]));
+        let qb = SMatrix::<f64, 3, 3>::from_fn(|i, j| q[(i, j)] * d[i] * d[j]);
+        let xb = SMatrix::<f64, 3, 3>::from_fn(|i, j| x[(i, j)] * d[i] * d[j]);
+        let direct = residual(&a, &s, &q, &x).rel;
+        assert!(direct > 0.0);
+        assert_eq!(residual(&ab, &sb, &qb, &xb).unbalanced_rel(&q, &d), direct);
+    }
+
+    #[test]
+    fn certificate_carries_over_to_small_changes_only() {
+        let a = SMatrix::<f64, 2, 2>::new(-1.0, 1.0, 0.0, -2.0);
+        let s = SMatrix::<f64, 2, 2>::identity();
+        let x0 = SMatrix::<f64, 2, 2>::new(0.5, 0.1, 0.1, 0.3);
+        let ac = a - s * x0;
+        let p = lyapunov(&ac, &-SMatrix::<f64, 2, 2>::identity()).unwrap();
+        assert!(hurwitz_certificate(&ac, &p));
+        let cert = Certificate { p, x0 };
+        assert!(cert.covers(&s, &x0));
+        assert!(cert.covers(&s, &(x0 * (1.0 + 1e-6))));
+        // X = -3 I makes A - S X = A + 3 I unstable: never covered.
+        assert!(!cert.covers(&s, &(-SMatrix::<f64, 2, 2>::identity() * 3.0)));
+        assert!(!cert.covers(&s, &SMatrix::<f64, 2, 2>::from_element(f64::NAN)));
     }
 
     #[test]

@@ -74,15 +74,17 @@ pub struct Diagnostics<T, const N: usize> {
     pub residual: T,
     /// Smallest eigenvalue of `X`.
     pub min_eig_x: T,
-    /// Largest real part of the eigenvalues of `A - S X` (< 0: the closed loop is stable).
+    /// Largest real part of the eigenvalues of `A - S X` (< 0: the closed loop is stable), taken
+    /// from [`Self::stable_eigenvalues`].
     pub max_re_closed_loop: T,
     /// Reciprocal 1-norm condition number of `X1` (columns of the basis normalised to unit
     /// length). `refine_care` without fallback has no `X1` and reports 1.
     pub rcond_x1: T,
     /// Newton-Kleinman steps that were kept.
     pub refinement_steps: u8,
-    /// The `N` stable eigenvalues: those of the Hamiltonian for a cold solve, those of
-    /// `A - S X` for a warm start (equal in exact arithmetic). Complex pairs are adjacent,
+    /// The `N` stable eigenvalues: those of the Hamiltonian for a cold solve whose Hurwitz test
+    /// was the Lyapunov certificate, otherwise (and for a warm start) those of `A - S X` (equal
+    /// in exact arithmetic). Complex pairs are adjacent,
     /// positive imaginary part first.
     pub stable_eigenvalues: [Complex<T>; N],
 }

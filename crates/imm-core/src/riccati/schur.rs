@@ -117,10 +117,18 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
 /// nothing else) are left incomplete. Columns up to the last eigenvalue with `Re < 0` are the
 /// exact Schur form. Otherwise only the eigenvalues are computed (transformations restricted to
 /// the active window, `z` untouched).
+///
+/// With `paired` (a Hamiltonian: real eigenvalues in pairs `+-l`), a trailing `2 x 2` with real
+/// eigenvalues gives the double shift at the one closer to its last diagonal entry, twice (as
+/// LAPACK `xLAHQR` does), instead of at both: the shifts `(l, -l)` make
+/// `(H - l)(H + l) = H^2 - l^2`, which cannot tell `l` from `-l`. Measured on the IMM
+/// Hamiltonian: 16 -> 14 sweeps. Without it (the closed-loop matrices), both eigenvalues
+/// of the `2 x 2` are used, which there deflates real pairs together and is cheaper.
 pub(crate) fn hqr<T: Real, const K: usize>(
     h: &mut Sq<T, K>,
     z: &mut Sq<T, K>,
     full: bool,
+    paired: bool,
     max_iter: u16,
 ) -> Result<Eigs<T, K>, NoConvergence> {
     let n = K;
@@ -234,6 +242,19 @@ pub(crate) fn hqr<T: Real, const K: usize>(
             }
             if itn == 0 {
                 return Err(NoConvergence);
+            }
+            if paired && its != 10 && its != 20 {
+                // Real eigenvalues of the trailing 2 x 2: both shifts at the one closer to
+                // `h[e][e]` (see `paired` above).
+                let p = (y - x) * c::<T>(0.5);
+                let disc = p * p + w;
+                if disc >= zero {
+                    let den = p + sign(disc.sqrt(), p);
+                    let rt = if den != zero { x - w / den } else { x };
+                    x = rt;
+                    y = rt;
+                    w = zero;
+                }
             }
             if its == 10 || its == 20 {
                 // Exceptional shift.
@@ -368,4 +389,21 @@ pub(crate) fn hqr<T: Real, const K: usize>(
         }
     }
     Ok(eig)
+}
+
+/// Eigenvalues of a small `N x N` matrix: Hessenberg reduction and Francis QR on exactly-sized
+/// arrays, eigenvalues only (no transformations accumulated). Backward stable, as above.
+pub(crate) fn eigenvalues<T: Real, const N: usize>(
+    a: &nalgebra::SMatrix<T, N, N>,
+    max_iter: u16,
+) -> Result<Eigs<T, N>, NoConvergence> {
+    let mut h: Sq<T, N> = [[T::zero(); N]; N];
+    for (i, row) in h.iter_mut().enumerate() {
+        for (j, v) in row.iter_mut().enumerate() {
+            *v = a[(i, j)];
+        }
+    }
+    let mut z: Sq<T, N> = [[T::zero(); N]; N];
+    hessenberg(&mut h, &mut z, false);
+    hqr(&mut h, &mut z, false, false, max_iter)
 }

@@ -1,7 +1,7 @@
 //! Smallest eigenvalue of a small symmetric matrix (the `min_eig_x` diagnostic).
 //!
 //! The matrix is scaled by a power of two (exact) so that its largest entry is about 1,
-//! reduced to tridiagonal form by the Householder reduction of [`super::schur_n::hessenberg`]
+//! reduced to tridiagonal form by the Householder reduction of [`super::schur::hessenberg`]
 //! (for a symmetric input the Hessenberg form is tridiagonal up to rounding; its diagonal and
 //! sub-diagonal define the symmetric tridiagonal matrix used), and the eigenvalues of that
 //! tridiagonal matrix are found by the implicit QL iteration with Wilkinson-type shifts
@@ -10,8 +10,8 @@
 //! respect to `||X||_2` (`tests` check `100 N eps ||X||_F` against the nonsymmetric QR).
 //! Cost for `N = 4`: about 1.8k instructions, against 5k for the nonsymmetric QR it replaces.
 
+use super::schur::hessenberg;
 use super::schur::{NoConvergence, Sq};
-use super::schur_n::hessenberg;
 use crate::scalar::Real;
 use nalgebra::SMatrix;
 
@@ -73,7 +73,7 @@ pub(crate) fn min_eigenvalue<T: Real, const N: usize>(
         }
     }
     let mut z: Sq<T, N> = [[zero; N]; N];
-    hessenberg(&mut h, &mut z, N, false);
+    hessenberg(&mut h, &mut z, false);
     let mut d = [zero; N];
     let mut e = [zero; N];
     for i in 0..N {
@@ -164,7 +164,7 @@ fn tql1<T: Real, const N: usize>(d: &mut [T; N], e: &mut [T; N]) -> Result<(), N
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::riccati::schur_n::eigenvalues;
+    use crate::riccati::schur::eigenvalues;
 
     fn lcg(seed: &mut u64) -> f64 {
         *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
