@@ -1,9 +1,10 @@
 //! Criterion benchmarks of the fixed-size Riccati solver.
 //!
-//! `riccati/n4_f64` (cold, default options: up to 2 guarded Newton steps), `riccati/n4_f32`,
-//! `riccati/n8_f64`, `riccati/n4_f64_warm` (refinement from the solution at a neighbouring
-//! operating point), `riccati/min_rho_n4` (bisection to rtol 1e-3) — all on the scaled IMM design
-//! of model.md section 6 except n8 (a random stabilisable LQR problem).
+//! `riccati/n4_f64` (cold, one refinement step: the configuration issue 3 sets the target for),
+//! `riccati/n4_f64_default` (cold, default options: up to 2 guarded Newton steps),
+//! `riccati/n4_f32`, `riccati/n8_f64`, `riccati/n4_f64_warm` (refinement from the solution at a
+//! neighbouring operating point), `riccati/min_rho_n4` (bisection to rtol 1e-3) — all on the
+//! scaled IMM design of model.md section 6 except n8 (a random stabilisable LQR problem).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imm_control::core::riccati::{
@@ -26,8 +27,12 @@ fn bench(c: &mut Criterion) {
     let n = SMatrix::<f64, 4, 4>::identity();
     let s = hinf_quadratic(&b, 0.1, 15.0, &n).unwrap();
     let o = Options::default();
+    let one_step = Options { max_refinement_steps: 1, ..Options::default() };
     let mut g = c.benchmark_group("riccati");
     g.bench_function("n4_f64", |bch| {
+        bch.iter(|| solve_care(black_box(&a), black_box(&s), black_box(&q), &one_step))
+    });
+    g.bench_function("n4_f64_default", |bch| {
         bch.iter(|| solve_care(black_box(&a), black_box(&s), black_box(&q), &o))
     });
     let (a32, s32, q32) = (a.cast::<f32>(), s.cast::<f32>(), q.cast::<f32>());

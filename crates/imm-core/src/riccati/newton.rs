@@ -685,7 +685,9 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
                 }
                 d
             } else {
-                let Some([d]) = lu.factor_solve::<N, 1>(&ac, [&rhs]) else {
+                // The same two right-hand sides as the first step: one monomorphised
+                // factorisation (flash on the drive), at the cost of one extra substitution.
+                let Some([d, _]) = lu.factor_solve::<N, 2>(&ac, [&rhs, &neg_eye]) else {
                     break;
                 };
                 d
