@@ -63,7 +63,8 @@ pub struct Design<T> {
     pub schedule_velocities: [T; crate::control::MAX_SCHEDULE_POINTS],
     /// Number of entries of `schedule_velocities` in use (>= 2 for the schedule policy).
     pub schedule_len: usize,
-    /// Options of the Riccati solver (tolerances, refinement steps).
+    /// Options of the Riccati solver (tolerances, refinement steps); [`Self::paper_default`]:
+    /// the solver's defaults with one refinement step.
     pub riccati: Options<T>,
 }
 
@@ -88,7 +89,10 @@ impl<T: Real> Design<T> {
             design_position: c(0.05),
             schedule_velocities: sv,
             schedule_len: 7,
-            riccati: Options::default(),
+            // One Newton step after the eigenvector solution: on this design that solution is
+            // already accurate to ~1e-16 (the scaled-IMM fixtures), so a second (chord) step
+            // changes no digit of the gain and costs ~0.4 us per every-tick solve.
+            riccati: Options { max_refinement_steps: 1, ..Options::default() },
         }
     }
 
