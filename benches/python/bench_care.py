@@ -2,12 +2,17 @@
 python-control (control.care, the slycot SB02MD path when slycot is installed), on random
 stabilisable LQR problems of n = 4, 8 and 16 states (m = 2 inputs), in one run.
 
-Usage: python benches/python/bench_care.py [--repeat 200] [--sizes 4 8 16]
+Usage: python benches/python/bench_care.py [--repeat 200] [--batch 8] [--sizes 4 8 16]
 
-Each solver is timed per call (Python call overhead and argument conversion included), over
-`--repeat` calls after a warm-up, cycling through a few problems; the medians and the ratios
-scipy / imm_control and control / imm_control are printed. Targets (issue 6): n = 4 at least
-50x faster than scipy, n = 16 at least 5x.
+Each solver is timed per call (Python call overhead and argument conversion included) after a
+warm-up, cycling through a few problems. Rounds interleave the solvers (so that load from other
+processes on a shared machine hits all of them alike); in each round every solver runs `--batch`
+calls in a row and the round's time per call is recorded. `--batch 8` (the default, one pass over
+the 8 problems) measures calls in a loop, as `timeit` does; `--batch 1` measures isolated calls,
+each starting with the caches and branch predictors left behind by the other solvers (this
+penalises the fastest solver most: a 10 us call is then 2-4x slower). The medians over
+`--repeat` rounds and the ratios scipy / imm_control and control / imm_control are printed.
+Targets (issue 6): n = 4 at least 50x faster than scipy, n = 16 at least 5x.
 """
 
 from __future__ import annotations
@@ -42,19 +47,22 @@ def problems(n: int, m: int, count: int, seed: int) -> List[Problem]:
     return out
 
 
-def medians_us(fs: List[Callable[[Problem], object]], probs: List[Problem], repeat: int) -> List[float]:
-    """Median time per call of each solver in microseconds. The solvers are interleaved call by
-    call, so that load from other processes on a shared machine hits all of them alike."""
+def medians_us(
+    fs: List[Callable[[Problem], object]], probs: List[Problem], repeat: int, batch: int
+) -> List[float]:
+    """Median time per call of each solver in microseconds, over `repeat` rounds; each round
+    runs every solver `batch` times in a row (see the module documentation)."""
     for f in fs:
         for p in probs:
             f(p)
-    times: List[List[int]] = [[] for _ in fs]
+    times: List[List[float]] = [[] for _ in fs]
     for k in range(repeat):
-        p = probs[k % len(probs)]
+        batch_probs = [probs[(k * batch + j) % len(probs)] for j in range(batch)]
         for i, f in enumerate(fs):
             t0 = time.perf_counter_ns()
-            f(p)
-            times[i].append(time.perf_counter_ns() - t0)
+            for p in batch_probs:
+                f(p)
+            times[i].append((time.perf_counter_ns() - t0) / batch)
     return [statistics.median(t) / 1e3 for t in times]
 
 
@@ -62,7 +70,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
     ap.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16])
+    ap.add_argument("--batch", type=int, default=8, help="calls per solver per round")
     args = ap.parse_args()
+    if args.repeat < 1 or args.batch < 1:
+        ap.error("--repeat and --batch must be >= 1")
+    print(f"medians over {args.repeat} rounds of {args.batch} call(s) per solver")
     print(f"{'n':>3} {'imm_control [us]':>17} {'scipy [us]':>11} {'control [us]':>13} "
           f"{'scipy/imm':>10} {'control/imm':>12}")
     for n in args.sizes:
@@ -77,7 +89,7 @@ def main() -> None:
         ]
         if control is not None:
             fs.append(lambda p: control.care(*p))
-        t = medians_us(fs, probs, args.repeat)
+        t = medians_us(fs, probs, args.repeat, args.batch)
         t_imm, t_sp = t[0], t[1]
         if control is not None:
             t_ct = t[2]
