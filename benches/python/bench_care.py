@@ -2,17 +2,19 @@
 python-control (control.care, the slycot SB02MD path when slycot is installed), on random
 stabilisable LQR problems of n = 4, 8 and 16 states (m = 2 inputs), in one run.
 
-Usage: python benches/python/bench_care.py [--repeat 200] [--batch 8] [--sizes 4 8 16]
+Usage: python benches/python/bench_care.py [--repeat 200] [--batch 8] [--cold] [--sizes 4 8 16]
 
 Each solver is timed per call (Python call overhead and argument conversion included) after a
 warm-up, cycling through a few problems. Rounds interleave the solvers (so that load from other
-processes on a shared machine hits all of them alike); in each round every solver runs `--batch`
-calls in a row and the round's time per call is recorded. `--batch 8` (the default, one pass over
-the 8 problems) measures calls in a loop, as `timeit` does; `--batch 1` measures isolated calls,
-each starting with the caches and branch predictors left behind by the other solvers (this
-penalises the fastest solver most: a 10 us call is then 2-4x slower). The medians over
-`--repeat` rounds and the ratios scipy / imm_control and control / imm_control are printed.
-Targets (issue 6): n = 4 at least 50x faster than scipy, n = 16 at least 5x.
+processes on a shared machine hits all of them alike); in each round every solver makes one
+untimed call (its code and data back in the caches after the other solvers ran) and then
+`--batch` timed calls in a row, and the round's time per call is recorded: the steady state of
+calls in a loop, as `timeit` measures it. `--cold` times single calls without that warm-up
+(each starts with the caches left behind by the other solvers: measured here, a 4-state
+imm_control call then takes ~32 us instead of ~8 us, while scipy's ~500 us call hides it).
+The medians over `--repeat` rounds and the ratios scipy / imm_control and control /
+imm_control are printed. Targets (issue 6): n = 4 at least 50x faster than scipy, n = 16 at
+least 5x.
 """
 
 from __future__ import annotations
@@ -48,10 +50,15 @@ def problems(n: int, m: int, count: int, seed: int) -> List[Problem]:
 
 
 def medians_us(
-    fs: List[Callable[[Problem], object]], probs: List[Problem], repeat: int, batch: int
+    fs: List[Callable[[Problem], object]],
+    probs: List[Problem],
+    repeat: int,
+    batch: int,
+    cold: bool,
 ) -> List[float]:
-    """Median time per call of each solver in microseconds, over `repeat` rounds; each round
-    runs every solver `batch` times in a row (see the module documentation)."""
+    """Median time per call of each solver in microseconds, over `repeat` rounds (see the
+    module documentation): per round and solver one untimed call unless `cold`, then `batch`
+    timed calls."""
     for f in fs:
         for p in probs:
             f(p)
@@ -59,6 +66,8 @@ def medians_us(
     for k in range(repeat):
         batch_probs = [probs[(k * batch + j) % len(probs)] for j in range(batch)]
         for i, f in enumerate(fs):
+            if not cold:
+                f(probs[(k * batch + batch) % len(probs)])
             t0 = time.perf_counter_ns()
             for p in batch_probs:
                 f(p)
@@ -70,11 +79,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
     ap.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16])
-    ap.add_argument("--batch", type=int, default=8, help="calls per solver per round")
+    ap.add_argument("--batch", type=int, default=8, help="timed calls per solver per round")
+    ap.add_argument("--cold", action="store_true", help="no untimed warm-up call per round")
     args = ap.parse_args()
     if args.repeat < 1 or args.batch < 1:
         ap.error("--repeat and --batch must be >= 1")
-    print(f"medians over {args.repeat} rounds of {args.batch} call(s) per solver")
+    warm = "isolated (cold)" if args.cold else "after one untimed warm-up call"
+    print(f"medians over {args.repeat} rounds of {args.batch} timed call(s) per solver, {warm}")
     print(f"{'n':>3} {'imm_control [us]':>17} {'scipy [us]':>11} {'control [us]':>13} "
           f"{'scipy/imm':>10} {'control/imm':>12}")
     for n in args.sizes:
@@ -89,7 +100,7 @@ def main() -> None:
         ]
         if control is not None:
             fs.append(lambda p: control.care(*p))
-        t = medians_us(fs, probs, args.repeat, args.batch)
+        t = medians_us(fs, probs, args.repeat, args.batch, args.cold)
         t_imm, t_sp = t[0], t[1]
         if control is not None:
             t_ct = t[2]

@@ -10,7 +10,9 @@
 use crate::errors::{Fail, IntoPy, Res, is_input_error, riccati, riccati_dyn};
 use faer::Mat;
 use imm_core::riccati::{MAX_N, Options, RiccatiError, solve_care};
-use imm_sim::riccati_dyn::{DynOptions, real_schur, solve_care_dyn, solve_lyapunov_dyn};
+use imm_sim::riccati_dyn::{
+    DynOptions, RealSchur, lyapunov_schur, real_eigenvalues, real_schur, solve_care_dyn,
+};
 use nalgebra::SMatrix;
 use numpy::ndarray::Array2;
 use numpy::{PyArray2, PyReadonlyArray2};
@@ -122,6 +124,9 @@ pub struct Sol {
     pub eigenvalues: Vec<(f64, f64)>,
     /// Why the fixed-size path was not used, when it failed and faer succeeded.
     pub fallback_reason: Option<String>,
+    /// The real Schur form of `A - S X` for this `x`, when the solver computed one (faer path),
+    /// reused by [`polish`].
+    pub schur: Option<RealSchur>,
 }
 
 impl Sol {
@@ -145,8 +150,11 @@ impl Sol {
     }
 }
 
+/// The core solver's options here: the candidate tolerance, and one Newton step after the
+/// eigenvector solution (a candidate whose residual is then above [`POLISH_RESIDUAL`] is
+/// polished with the compensated residual, which refines further than a second `f64` step).
 fn fixed_opts() -> Options<f64> {
-    Options { residual_tol: CANDIDATE_TOL, ..Options::default() }
+    Options { residual_tol: CANDIDATE_TOL, max_refinement_steps: 1, ..Options::default() }
 }
 
 fn fixed_n<const N: usize>(
@@ -176,6 +184,7 @@ fn fixed_n<const N: usize>(
         refinement_steps: usize::from(dg.refinement_steps),
         eigenvalues: dg.stable_eigenvalues.iter().map(|z| (z.re, z.im)).collect(),
         fallback_reason: None,
+        schur: None,
     })
 }
 
@@ -231,6 +240,7 @@ fn dynamic_with(a: &RowMat, s: &RowMat, q: &RowMat, opts: &DynOptions) -> Res<So
         refinement_steps: dg.refinement_steps,
         eigenvalues: dg.closed_loop_eigenvalues.iter().map(|z| (z.re, z.im)).collect(),
         fallback_reason: None,
+        schur: sol.closed_loop_schur,
     })
 }
 
@@ -241,24 +251,22 @@ fn dynamic_with(a: &RowMat, s: &RowMat, q: &RowMat, opts: &DynOptions) -> Res<So
 pub const POLISH_RCOND: f64 = 1e-5;
 
 /// The same threshold for the faer path, whose `rcond_x1` is that of an orthonormal basis
-/// (smaller for the same accuracy: 1e-4..1e-6 is common on benign n = 16 problems).
+/// (smaller for the same accuracy: 1e-4..1e-6 is common on benign n = 16 problems; see
+/// `DynDiagnostics::rcond_x1` for its definition on the sign-function and eigenvector paths).
 pub const POLISH_RCOND_FAER: f64 = 1e-7;
 
 /// Largest `n` polished (the compensated residual costs about `40 n^3` flops per step).
 pub const POLISH_MAX_N: usize = 32;
 
-/// Error-free product `a * b = p + e` (`p = fl(a b)`): one FMA where the target has it,
-/// Dekker's splitting (Veltkamp, factor `2^27 + 1`) otherwise. Exact unless `a b` over- or
-/// underflows.
+/// Error-free product `a * b = p + e` (`p = fl(a b)`): one FMA when `FMA` (the caller is compiled
+/// for a CPU with FMA, see [`residual`]), Dekker's splitting (Veltkamp, factor `2^27 + 1`)
+/// otherwise. Both are exact unless `a b` over- or underflows, so they give the same `(p, e)`.
 #[inline(always)]
-fn two_prod(a: f64, b: f64) -> (f64, f64) {
+fn two_prod<const FMA: bool>(a: f64, b: f64) -> (f64, f64) {
     let p = a * b;
-    #[cfg(target_feature = "fma")]
-    {
+    if FMA {
         (p, a.mul_add(b, -p))
-    }
-    #[cfg(not(target_feature = "fma"))]
-    {
+    } else {
         const SPLIT: f64 = 134_217_729.0; // 2^27 + 1
         let split = |v: f64| {
             let c = SPLIT * v;
@@ -288,35 +296,68 @@ struct Acc {
 }
 
 impl Acc {
-    /// `self + a * b`, the product and the sum error-free.
-    #[inline(always)]
-    fn add_prod(self, a: f64, b: f64) -> Acc {
-        let (p, pe) = two_prod(a, b);
-        let (s, se) = two_sum(self.sum, p);
-        Acc { sum: s, comp: self.comp + (pe + se) }
-    }
-    /// `self + a * (hi + lo)` for a double-double `hi + lo` (the `a * lo` term is below the
-    /// accumulator's resolution times `eps`, so a rounded product suffices).
-    #[inline(always)]
-    fn add_prod_dd(self, a: f64, hi: f64, lo: f64) -> Acc {
-        let (p, pe) = two_prod(a, hi);
-        let (s, se) = two_sum(self.sum, p);
-        Acc { sum: s, comp: self.comp + (pe + se + a * lo) }
-    }
     /// `self + (hi + lo)` for a double-double `hi + lo`.
     #[inline(always)]
     fn add_dd(self, hi: f64, lo: f64) -> Acc {
         let (s, se) = two_sum(self.sum, hi);
         Acc { sum: s, comp: self.comp + (se + lo) }
     }
-    /// The double-double value `(hi, lo)`, normalised.
-    #[inline(always)]
-    fn dd(self) -> (f64, f64) {
-        two_sum(self.sum, self.comp)
-    }
     #[inline(always)]
     fn value(self) -> f64 {
         self.sum + self.comp
+    }
+}
+
+/// Row `out` of compensated accumulators (`sum[j] + comp[j]`): `out += l * right`, the product
+/// and the sum error-free (`Dot2` per entry); the loop runs along the contiguous `right`.
+#[inline(always)]
+fn axpy_dot2<const FMA: bool>(sum: &mut [f64], comp: &mut [f64], l: f64, right: &[f64]) {
+    for ((sv, cv), &r) in sum.iter_mut().zip(comp.iter_mut()).zip(right) {
+        let (p, pe) = two_prod::<FMA>(l, r);
+        let (t, te) = two_sum(*sv, p);
+        *sv = t;
+        *cv += pe + te;
+    }
+}
+
+/// `out += l * (hi + lo)` for a double-double row `hi + lo` (the `l * lo` term is below the
+/// accumulator's resolution times `eps`, so a rounded product suffices).
+#[inline(always)]
+fn axpy_dot2_dd<const FMA: bool>(
+    sum: &mut [f64],
+    comp: &mut [f64],
+    l: f64,
+    hi: &[f64],
+    lo: &[f64],
+) {
+    for (((sv, cv), &h), &lw) in sum.iter_mut().zip(comp.iter_mut()).zip(hi).zip(lo) {
+        let (p, pe) = two_prod::<FMA>(l, h);
+        let (t, te) = two_sum(*sv, p);
+        *sv = t;
+        *cv += pe + te + l * lw;
+    }
+}
+
+/// `out[i, ..] = sum_k l(i, k) * right[k, ..]` (`n x n`) with compensated accumulation
+/// ([`axpy_dot2`]), rounded to double-double; `sum` and `comp` are work rows of length `n`.
+#[inline(always)]
+fn product_dot2<const FMA: bool>(
+    out: &mut DdMat,
+    l: impl Fn(usize, usize) -> f64,
+    right: &RowMat,
+    sum: &mut [f64],
+    comp: &mut [f64],
+) {
+    let n = right.r;
+    for i in 0..n {
+        sum.fill(0.0);
+        comp.fill(0.0);
+        for k in 0..n {
+            axpy_dot2::<FMA>(sum, comp, l(i, k), &right.d[k * n..(k + 1) * n]);
+        }
+        for j in 0..n {
+            (out.hi[i * n + j], out.lo[i * n + j]) = two_sum(sum[j], comp[j]);
+        }
     }
 }
 
@@ -348,31 +389,39 @@ fn exactly_symmetric(m: &RowMat) -> bool {
 /// terms) is removed. When `X` and `S` are exactly symmetric (the solvers symmetrise `X`; the
 /// binding forms `S` symmetric), `X A = (A^T X)^T` and `X S X` is symmetric, so only `A^T X`
 /// and the upper triangle of `X S X` are computed; otherwise all three products are.
+///
+/// On x86-64 CPUs with AVX2 and FMA (detected at run time) the error-free products use one FMA
+/// and the loops are compiled for AVX2; the error-free transformations are exact either way, so
+/// both builds return the same values.
 fn residual(a: &RowMat, s: &RowMat, q: &RowMat, x: &RowMat) -> (f64, RowMat) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports AVX2 and FMA (checked at run time just above).
+        return unsafe { residual_avx2(a, s, q, x) };
+    }
+    residual_impl::<false>(a, s, q, x)
+}
+
+/// [`residual_impl`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn residual_avx2(a: &RowMat, s: &RowMat, q: &RowMat, x: &RowMat) -> (f64, RowMat) {
+    residual_impl::<true>(a, s, q, x)
+}
+
+#[inline(always)]
+fn residual_impl<const FMA: bool>(a: &RowMat, s: &RowMat, q: &RowMat, x: &RowMat) -> (f64, RowMat) {
     let n = a.r;
     let sym = exactly_symmetric(x) && exactly_symmetric(s);
-    let mut acc = vec![Acc::default(); n];
-    // `out[i, ..] = sum_k l(i, k) * right[k, j0..]` with compensated accumulation; the
-    // innermost loop runs along the contiguous rows of `right`.
-    let mut product = |out: &mut DdMat, l: &dyn Fn(usize, usize) -> f64, right: &RowMat| {
-        for i in 0..n {
-            let row = &mut acc[..];
-            row.iter_mut().for_each(|v| *v = Acc::default());
-            for k in 0..n {
-                let lik = l(i, k);
-                for (v, &rkj) in row.iter_mut().zip(&right.d[k * n..(k + 1) * n]) {
-                    *v = v.add_prod(lik, rkj);
-                }
-            }
-            for (j, v) in row.iter().enumerate() {
-                (out.hi[i * n + j], out.lo[i * n + j]) = v.dd();
-            }
-        }
-    };
+    let mut sum = vec![0.0; n];
+    let mut comp = vec![0.0; n];
     let mut sx = DdMat::zeros(n);
-    product(&mut sx, &|i, k| s.at(i, k), x);
+    product_dot2::<FMA>(&mut sx, |i, k| s.at(i, k), x, &mut sum, &mut comp);
     let mut atx = DdMat::zeros(n);
-    product(&mut atx, &|i, k| a.at(k, i), x);
+    product_dot2::<FMA>(&mut atx, |i, k| a.at(k, i), x, &mut sum, &mut comp);
     let mut xa = DdMat::zeros(n);
     if sym {
         // X A = X^T A = (A^T X)^T.
@@ -383,24 +432,21 @@ fn residual(a: &RowMat, s: &RowMat, q: &RowMat, x: &RowMat) -> (f64, RowMat) {
             }
         }
     } else {
-        product(&mut xa, &|i, k| x.at(i, k), a);
+        product_dot2::<FMA>(&mut xa, |i, k| x.at(i, k), a, &mut sum, &mut comp);
     }
     // X S X = X (S X) with S X in double-double; only the upper triangle when symmetric.
     let mut xsx = DdMat::zeros(n);
     for i in 0..n {
         let j0 = if sym { i } else { 0 };
-        let row = &mut acc[j0..];
-        row.iter_mut().for_each(|v| *v = Acc::default());
+        let (sr, cr) = (&mut sum[j0..], &mut comp[j0..]);
+        sr.fill(0.0);
+        cr.fill(0.0);
         for k in 0..n {
-            let xik = x.at(i, k);
-            let hi = &sx.hi[k * n + j0..(k + 1) * n];
-            let lo = &sx.lo[k * n + j0..(k + 1) * n];
-            for ((v, &h), &l) in row.iter_mut().zip(hi).zip(lo) {
-                *v = v.add_prod_dd(xik, h, l);
-            }
+            let (hi, lo) = (&sx.hi[k * n + j0..(k + 1) * n], &sx.lo[k * n + j0..(k + 1) * n]);
+            axpy_dot2_dd::<FMA>(sr, cr, x.at(i, k), hi, lo);
         }
-        for (jj, v) in row.iter().enumerate() {
-            let (j, (h, l)) = (j0 + jj, v.dd());
+        for jj in 0..n - j0 {
+            let (j, (h, l)) = (j0 + jj, two_sum(sr[jj], cr[jj]));
             (xsx.hi[i * n + j], xsx.lo[i * n + j]) = (h, l);
             if sym {
                 (xsx.hi[j * n + i], xsx.lo[j * n + i]) = (h, l);
@@ -434,6 +480,11 @@ fn fro(m: &RowMat) -> f64 {
     m.d.iter().map(|v| v * v).sum::<f64>().sqrt()
 }
 
+/// `||X - Y||_F` for matrices of equal shape.
+fn fro_diff(x: &RowMat, y: &RowMat) -> f64 {
+    x.d.iter().zip(&y.d).map(|(u, v)| (u - v) * (u - v)).sum::<f64>().sqrt()
+}
+
 /// Polishing stops once a Newton correction is this small relative to `X` (a few units of
 /// round-off: the next one would only move the last bits).
 const POLISH_STEP_ROUNDOFF: f64 = 4.0 * f64::EPSILON;
@@ -457,34 +508,61 @@ fn closed_loop(a: &RowMat, s: &RowMat, x: &RowMat) -> Mat<f64> {
     })
 }
 
+/// A polishing step reuses the real Schur form of `A - S X_ref` computed for an earlier iterate
+/// `X_ref` (a chord step) while `||X - X_ref||_F <= CHORD_MAX_DRIFT ||X||_F`. The chord step
+/// differs from the Newton step by about `||(A - S X_ref) - (A - S X)|| / sep` times the step, a
+/// relative `1e-6 / sep` at most, and a step that does not contract is retried as a Newton step.
+const CHORD_MAX_DRIFT: f64 = 1e-6;
+
 /// Newton-Kleinman polishing of a verified solution `sol` whose compensated residual is
 /// `(res, r)`: each step solves `(A - S X)^T D + D (A - S X) = -R(X)` by Bartels-Stewart
-/// ([`solve_lyapunov_dyn`], `O(n^3)`) with the compensated residual `R(X)`, so the correction
-/// sees errors below the `f64` rounding floor of the residual. Steps are taken while the
-/// correction shrinks (quadratic convergence), not while the rounding-level residual happens to
-/// fall, and stop once it is below [`POLISH_STEP_ROUNDOFF`]. The result replaces `sol.x` only if
-/// the total change is at most [`POLISH_MAX_CHANGE`], its compensated residual is within
-/// [`RESIDUAL_TOL`], and `A - S X` is still Hurwitz (by the eigenvalues
-/// of its real Schur form). Returns the compensated residual of the returned `sol.x`.
+/// ([`lyapunov_schur`], `O(n^3)`) with the compensated residual `R(X)`, so the correction
+/// sees errors below the `f64` rounding floor of the residual. The real Schur form of the
+/// closed loop is the solver's (`sol.schur`, faer path) or computed, and kept for the following
+/// steps while `X` has moved by at most [`CHORD_MAX_DRIFT`] (chord steps; once the first step
+/// has removed the eigenvector solution's error, the remaining corrections are at round-off
+/// level, where the chord and Newton steps agree). Steps are taken while the correction shrinks
+/// by at least half (quadratic convergence; a chord step that does not is retried as a Newton
+/// step with a fresh Schur form), not while the rounding-level residual happens to fall, and
+/// stop once it is below [`POLISH_STEP_ROUNDOFF`]. The result replaces `sol.x` only if the total
+/// change is at most [`POLISH_MAX_CHANGE`], its compensated residual is within
+/// [`RESIDUAL_TOL`], and `A - S X` is still Hurwitz (by its eigenvalues from
+/// [`real_eigenvalues`]). Returns the compensated residual of the returned `sol.x`.
 fn polish(a: &RowMat, s: &RowMat, q: &RowMat, sol: &mut Sol, res: f64, r: RowMat) -> f64 {
     let n = a.r;
     let mut x = sol.x.clone();
     let (mut res_x, mut r) = (res, r);
     let mut prev = f64::INFINITY;
     let mut steps = 0;
-    for _ in 0..POLISH_MAX_STEPS {
-        let ac = closed_loop(a, s, &x);
-        let neg = Mat::from_fn(n, n, |i, j| -r.at(i, j));
-        let Some(d) = solve_lyapunov_dyn(ac.as_ref(), neg.as_ref()) else { break };
-        let dn = d.norm_l2() / fro(&x).max(f64::MIN_POSITIVE);
-        if !dn.is_finite() || (steps > 0 && dn > 0.5 * prev) {
-            break;
+    // The Schur form of A - S X_ref, and whether X_ref is the current X.
+    let mut sch = sol.schur.clone();
+    let mut x_ref = x.clone();
+    let mut fresh = sch.is_some();
+    while steps < POLISH_MAX_STEPS {
+        let drift = if fresh { 0.0 } else { fro_diff(&x, &x_ref) / fro(&x).max(f64::MIN_POSITIVE) };
+        if sch.is_none() || !(drift <= CHORD_MAX_DRIFT) {
+            sch = real_schur(closed_loop(a, s, &x).as_ref());
+            x_ref.d.copy_from_slice(&x.d);
+            fresh = true;
         }
+        let Some(sc) = sch.as_ref() else { break };
+        let neg = Mat::from_fn(n, n, |i, j| -r.at(i, j));
+        let d = lyapunov_schur(sc, neg.as_ref());
+        let dn = d.as_ref().map_or(f64::NAN, |d| d.norm_l2() / fro(&x).max(f64::MIN_POSITIVE));
+        let (Some(d), true) = (d, dn.is_finite() && (steps == 0 || dn <= 0.5 * prev)) else {
+            if fresh {
+                break;
+            }
+            // A chord step that did not contract: retry as a Newton step.
+            sch = None;
+            continue;
+        };
         for i in 0..n {
             for j in 0..n {
                 *x.at_mut(i, j) += 0.5 * (d[(i, j)] + d[(j, i)]);
             }
         }
+        fresh = false;
         steps += 1;
         prev = dn;
         (res_x, r) = residual(a, s, q, &x);
@@ -495,13 +573,7 @@ fn polish(a: &RowMat, s: &RowMat, q: &RowMat, sol: &mut Sol, res: f64, r: RowMat
     if steps == 0 {
         return res;
     }
-    let change: f64 = {
-        let mut dx = x.clone();
-        for (v, w) in dx.d.iter_mut().zip(&sol.x.d) {
-            *v -= w;
-        }
-        fro(&dx) / fro(&sol.x).max(f64::MIN_POSITIVE)
-    };
+    let change = fro_diff(&x, &sol.x) / fro(&sol.x).max(f64::MIN_POSITIVE);
     if !(change <= POLISH_MAX_CHANGE)
         || !(res_x <= RESIDUAL_TOL)
         || !(res_x <= res.max(RESIDUAL_TOL))
@@ -509,8 +581,8 @@ fn polish(a: &RowMat, s: &RowMat, q: &RowMat, sol: &mut Sol, res: f64, r: RowMat
         return res;
     }
     let ac = closed_loop(a, s, &x);
-    let ev = match real_schur(ac.as_ref()) {
-        Some(sch) => sch.eigenvalues(),
+    let ev = match real_eigenvalues(ac.as_ref()) {
+        Some(ev) => ev,
         None => match ac.eigenvalues() {
             Ok(ev) => ev,
             Err(_) => return res,
@@ -521,6 +593,7 @@ fn polish(a: &RowMat, s: &RowMat, q: &RowMat, sol: &mut Sol, res: f64, r: RowMat
         return res;
     }
     sol.x = x;
+    sol.schur = None;
     sol.refinement_steps += steps;
     sol.max_re_closed_loop = max_re;
     sol.eigenvalues = ev.iter().map(|z| (z.re, z.im)).collect();
@@ -863,6 +936,22 @@ fn output<'py>(py: Python<'py>, sol: &Sol, diagnostics: bool) -> PyResult<XOut<'
     Ok((x, d))
 }
 
+/// Clears the upper halves of the AVX registers (`vzeroupper`) before the SSE2-compiled solvers
+/// run. Callers such as OpenBLAS (numpy, scipy) can leave them dirty; on Intel cores every
+/// legacy-SSE instruction then carries a false dependency on the upper state, which made a
+/// 4-state solve right after a scipy call about 1.7x slower (12.6 us vs 7.2 us measured in a
+/// loop with and without interleaved scipy calls).
+#[inline]
+pub(crate) fn clear_avx_upper() {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above); `vzeroupper` only zeroes the upper
+        // halves of the vector registers, which hold no live value across this call (the
+        // surrounding code is compiled without AVX).
+        unsafe { core::arch::x86_64::_mm256_zeroupper() }
+    }
+}
+
 /// `solve_continuous_are(a, b, q, r)`: the stabilising `X` of
 /// `A^T X + X A - X B R^-1 B^T X + Q = 0`, with its diagnostics if asked for.
 #[pyfunction]
@@ -875,6 +964,7 @@ pub fn solve_lqr<'py>(
     r: PyReadonlyArray2<'py, f64>,
     diagnostics: bool,
 ) -> PyResult<XOut<'py>> {
+    clear_avx_upper();
     let (a, b, q, r) =
         (RowMat::from_py(&a), RowMat::from_py(&b), RowMat::from_py(&q), RowMat::from_py(&r));
     let run = || -> Res<Sol> {

@@ -11,19 +11,35 @@
 //! paper's eq. (25), `S = (2/r) B B^T - rho^-2 N N^T` ([`hinf_quadratic_dyn`]), it is the
 //! state-feedback H-infinity equation whose quadratic term is indefinite.
 //!
-//! # Algorithm (Hamiltonian eigenvector method with refinement)
+//! # Algorithm (Hamiltonian sign function or eigenvectors, with refinement)
 //! 1. Validate: shapes, finiteness, magnitude, symmetry of `S` and `Q` (then symmetrise them).
 //! 2. Form `H = [[A, -S], [-Q, -A^T]]` and balance it with a *symplectic* diagonal similarity
 //!    `diag(D, D^-1)`, `D` a diagonal of powers of two (exact in floating point): a
 //!    Parlett-Reinsch balancing of `|H|` without its diagonal, projected onto the symplectic
 //!    structure as in Benner's method (and scipy's `solve_continuous_are`).
-//! 3. Eigen-decompose the balanced `H` with faer (Hessenberg + multishift QR + eigenvectors;
+//! 3. Stable invariant subspace, first by the matrix sign function (default,
+//!    [`DynOptions::sign_function`]): scaled Newton iteration `Z <- (c Z + Z^-1 / c) / 2` from
+//!    the balanced `H`, `c = |det Z|^(-1/2n)` until the relative change is below `1e-2`, then
+//!    unscaled, the inverse by Gauss-Jordan elimination with partial pivoting (AVX2/FMA when the
+//!    CPU has them), stopped when `||Z_{k+1} - Z_k||_1 <= 1.5e-8 ||Z_{k+1}||_1` (at most 30
+//!    iterations; 7.3 on average on the `n = 16` problems of `benches/python/bench_care.py`).
+//!    As `(sign(H) + I) [I; X'] = 0`, `X'` solves `[Z12; Z22 + I] X' = -[Z11 + I; Z21]` in the
+//!    least-squares sense (Householder QR); undo
+//!    the balancing, symmetrise, and continue with steps 5-6. `rcond_x1` is then that of the
+//!    orthonormal basis `[I; X'] R^-1` (`R^T R = I + X'^2`, Cholesky), and the imaginary-axis
+//!    margin is read off the closed loop (the Hamiltonian's eigenvalues are those of `A - S X`
+//!    and their negatives). If any of this or of steps 5-6 fails (no convergence, a singular
+//!    pivot, rank deficiency, `rcond < min_rcond`, margin below
+//!    [`DynOptions::imag_axis_rtol`], or any verification), steps 3'-4 below run instead, and
+//!    they alone decide the error returned.
+//!
+//!    3'. Eigen-decompose the balanced `H` with faer (Hessenberg + multishift QR + eigenvectors;
 //!    faer 0.24 exposes no public real Schur form). Refuse eigenvalues within
 //!    [`DynOptions::imag_axis_rtol`] `* ||H||_F` of the imaginary axis and a stable count `!= n`.
-//! 4. Build a real basis of the stable invariant subspace (real eigenvectors, and `Re v`, `Im v`
-//!    for each complex pair), orthonormalise it with a QR factorisation to get `[U1; U2]`,
-//!    estimate `rcond_1(U1)` from the explicit inverse, and form `X = U2 U1^-1` with a
-//!    partially pivoted LU; undo the balancing and symmetrise.
+//! 4. (Eigenvector method.) Build a real basis of the stable invariant subspace (real
+//!    eigenvectors, and `Re v`, `Im v` for each complex pair), orthonormalise it with a QR
+//!    factorisation to get `[U1; U2]`, estimate `rcond_1(U1)` from the explicit inverse, and
+//!    form `X = U2 U1^-1` with a partially pivoted LU; undo the balancing and symmetrise.
 //! 5. Guarded Newton-Kleinman (defect-correction) refinement: with `Ak = A - S Xk` solve the
 //!    Lyapunov equation `Ak^T D + D Ak = -R(Xk)`, `R` the Riccati residual, and keep
 //!    `X + D` only if the residual falls. The Lyapunov equation is solved by Bartels-Stewart
@@ -39,8 +55,11 @@
 //! # Accuracy
 //! The relative residual is at round-off level (about `1e-16 .. 1e-14`) on well-scaled problems;
 //! the forward error is bounded by roughly `cond(CARE) * eps`. On the CAREX benchmark examples the
-//! measured forward errors are below `1e-12` (see the integration tests in
-//! `tests/riccati_dyn.rs`), including the `n = 55` examples whose condition numbers are `1e11..1e12`.
+//! measured forward errors are below `1e-12` with either subspace method (sign function:
+//! `3.3e-17 .. 3.7e-13`; eigenvectors: `1.2e-16 .. 1.4e-12`; see the integration tests in
+//! `tests/riccati_dyn.rs`), including the `n = 55` examples whose condition numbers are
+//! `1e11..1e12`. On well-conditioned random problems (`n <= 40`) the two methods agree to
+//! `4e-13` (test `sign_function_and_eigenvectors_agree`).
 
 use core::fmt;
 
@@ -286,6 +305,9 @@ pub struct DynOptions {
     pub require_psd: bool,
     /// Relative tolerance of the semidefiniteness test (default [`PSD_RTOL`]).
     pub psd_rtol: f64,
+    /// Try the matrix sign function for the stable subspace first (default `true`); the
+    /// eigenvector method runs if it is off or the sign function path fails any check.
+    pub sign_function: bool,
 }
 
 impl Default for DynOptions {
@@ -299,6 +321,7 @@ impl Default for DynOptions {
             residual_tol: RESIDUAL_TOL,
             require_psd: true,
             psd_rtol: PSD_RTOL,
+            sign_function: true,
         }
     }
 }
@@ -314,14 +337,32 @@ pub struct DynDiagnostics {
     pub max_closed_loop_real: f64,
     /// Eigenvalues of the closed loop `A - S X`.
     pub closed_loop_eigenvalues: Vec<c64>,
-    /// Reciprocal 1-norm condition number of the orthonormal basis block `X1`.
+    /// Reciprocal 1-norm condition number of the block `U1` of an orthonormal basis `[U1; U2]`
+    /// of the (balanced) stable subspace: the orthonormalised eigenvector basis
+    /// ([`SubspaceMethod::Eigenvectors`], estimated from the explicit inverse) or `[I; X'] R^-1`,
+    /// `R^T R = I + X'^2` ([`SubspaceMethod::SignFunction`], exact). Both are bases of the same
+    /// subspace, so the two values agree within a factor `n` (the 1-norm condition number is not
+    /// invariant under a change of orthonormal basis).
     pub rcond_x1: f64,
-    /// `min |Re(lambda)| / ||H||_F` over the balanced Hamiltonian's eigenvalues.
+    /// `min |Re(lambda)| / ||H||_F` over the balanced Hamiltonian's eigenvalues (on the sign
+    /// function path, from the closed-loop eigenvalues: `-max Re lambda(A - S X) / ||H||_F`).
     pub imag_axis_margin: f64,
     /// Number of Newton-Kleinman refinement steps accepted (the residual fell).
     pub refinement_steps: usize,
     /// Relative residual before refinement.
     pub rel_residual_unrefined: f64,
+    /// Which method produced the stable subspace.
+    pub method: SubspaceMethod,
+}
+
+/// How the stable invariant subspace of the Hamiltonian was computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum SubspaceMethod {
+    /// Scaled Newton iteration for the matrix sign function, then least squares.
+    SignFunction,
+    /// Eigenvectors of the Hamiltonian (faer), orthonormalised.
+    Eigenvectors,
 }
 
 /// A stabilising solution with its diagnostics.
@@ -331,6 +372,10 @@ pub struct DynSolution {
     pub x: Mat<f64>,
     /// How good it is.
     pub diagnostics: DynDiagnostics,
+    /// The real Schur form of the closed loop `A - S X` of the returned `X` (`None` if its QR
+    /// iteration failed and the eigenvalues came from faer), for reuse by callers that refine
+    /// `X` further.
+    pub closed_loop_schur: Option<RealSchur>,
 }
 
 fn max_abs(m: MatRef<'_, f64>) -> f64 {
@@ -417,8 +462,301 @@ fn all_finite(m: MatRef<'_, f64>) -> bool {
     (0..m.ncols()).all(|j| (0..m.nrows()).all(|i| m[(i, j)].is_finite()))
 }
 
+/// The Frobenius norm: the plain sum of squares when it neither overflows nor comes near the
+/// subnormal range (then it is accurate to `n^2 eps` relative), faer's scaled `norm_l2`
+/// otherwise.
+fn fro_norm(m: MatRef<'_, f64>) -> f64 {
+    let mut ss = 0.0_f64;
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            ss += m[(i, j)] * m[(i, j)];
+        }
+    }
+    if ss.is_finite() && ss > 1e-250 { ss.sqrt() } else { m.norm_l2() }
+}
+
 fn norm1(m: MatRef<'_, f64>) -> f64 {
     (0..m.ncols()).map(|j| (0..m.nrows()).map(|i| m[(i, j)].abs()).sum::<f64>()).fold(0.0, f64::max)
+}
+
+/// `a * b + c`, fused (one rounding) when the caller was compiled with FMA, else two roundings.
+#[inline(always)]
+fn fmadd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
+}
+
+/// Whether the running CPU has AVX2 and FMA (checked once by `std`, then cached).
+#[inline]
+fn have_avx2_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// In-place inverse of the column-major `m x m` matrix `a` by Gauss-Jordan elimination with
+/// partial (row) pivoting, `2 m^3` flops; `perm` and `f` are work vectors of length `m`.
+/// Returns `ln |det A|`, or `None` (leaving `a` undefined) if a pivot is zero or not finite.
+#[inline(always)]
+fn invert_gj<const FMA: bool>(
+    a: &mut [f64],
+    m: usize,
+    perm: &mut [usize],
+    f: &mut [f64],
+) -> Option<f64> {
+    // ln |det A| = sum ln |pivot|, accumulated as a product that is folded into the logarithm
+    // before it can over- or underflow.
+    let (mut log_det, mut det) = (0.0_f64, 1.0_f64);
+    for k in 0..m {
+        let mut p = k;
+        let mut best = a[k + k * m].abs();
+        for i in k + 1..m {
+            let v = a[i + k * m].abs();
+            if v > best {
+                best = v;
+                p = i;
+            }
+        }
+        if !(best > 0.0 && best.is_finite()) {
+            return None;
+        }
+        det *= best;
+        if !(1e-100..=1e100).contains(&det) {
+            log_det += det.ln();
+            det = 1.0;
+        }
+        perm[k] = p;
+        if p != k {
+            for j in 0..m {
+                a.swap(k + j * m, p + j * m);
+            }
+        }
+        let d = 1.0 / a[k + k * m];
+        // The multipliers of column k; column k of the result starts as e_k.
+        let colk = &mut a[k * m..(k + 1) * m];
+        f.copy_from_slice(colk);
+        f[k] = 0.0;
+        colk.fill(0.0);
+        colk[k] = 1.0;
+        // Row k scaled by 1 / pivot; then every column j gets `a_j -= a_kj f` (row k is left
+        // alone as f_k = 0), four columns per pass so that each f_i is loaded once per pass.
+        for j in 0..m {
+            a[k + j * m] *= d;
+        }
+        let mut blocks = a.chunks_exact_mut(4 * m);
+        for blk in &mut blocks {
+            let (c0, rest) = blk.split_at_mut(m);
+            let (c1, rest) = rest.split_at_mut(m);
+            let (c2, c3) = rest.split_at_mut(m);
+            let (r0, r1, r2, r3) = (c0[k], c1[k], c2[k], c3[k]);
+            for i in 0..m {
+                let fi = -f[i];
+                c0[i] = fmadd::<FMA>(fi, r0, c0[i]);
+                c1[i] = fmadd::<FMA>(fi, r1, c1[i]);
+                c2[i] = fmadd::<FMA>(fi, r2, c2[i]);
+                c3[i] = fmadd::<FMA>(fi, r3, c3[i]);
+            }
+        }
+        for col in blocks.into_remainder().chunks_exact_mut(m) {
+            let r = col[k];
+            for (v, &fi) in col.iter_mut().zip(f.iter()) {
+                *v = fmadd::<FMA>(-fi, r, *v);
+            }
+        }
+    }
+    // The row interchanges of P A become column interchanges of (P A)^-1, in reverse order.
+    for k in (0..m).rev() {
+        let p = perm[k];
+        if p != k {
+            for i in 0..m {
+                a.swap(i + k * m, i + p * m);
+            }
+        }
+    }
+    a.iter().all(|v| v.is_finite()).then_some(log_det + det.ln())
+}
+
+/// Largest number of Newton iterations of the matrix sign function (the scaled iteration needs
+/// 7.3 on average on the `n = 16` benchmark problems; no convergence within this many means
+/// eigenvalues at or very near the imaginary axis, and the eigenvector method decides).
+const SIGN_MAX_ITERS: usize = 30;
+
+/// The sign iteration has converged once `||Z_{k+1} - Z_k||_1 <= SIGN_TOL ||Z_{k+1}||_1`: the
+/// change measures the error of `Z_k`, and the quadratic convergence leaves `Z_{k+1}` with an
+/// error of about its square, `eps` (`SIGN_TOL` is `sqrt(eps)`, rounded).
+const SIGN_TOL: f64 = 1.5e-8;
+
+/// After this many sign iterations a relative change that no longer falls means no
+/// convergence (eigenvalues at or near the imaginary axis make the iteration wander), so an
+/// infeasible problem costs about this many iterations, not [`SIGN_MAX_ITERS`], before the
+/// eigenvector method decides.
+const SIGN_STALL_AFTER: usize = 8;
+
+/// Norm scaling of the sign iteration is switched off once the relative change is below this
+/// (scaling speeds up the initial phase; near convergence it would spoil the quadratic rate).
+const SIGN_SCALING_OFF: f64 = 1e-2;
+
+/// The stable invariant subspace of the (balanced) Hamiltonian `h` (`2n x 2n`, column-major)
+/// from its matrix sign function: returns `X'` with span `[I; X']` = the stable subspace, or
+/// `None` if the iteration or the least-squares problem fails.
+///
+/// Scaled Newton iteration `Z <- (c Z + Z^-1 / c) / 2` from `Z = H` with determinantal
+/// scaling `c = |det Z|^(-1/2n)` (Byers; Higham, *Functions of Matrices*, sec. 5.5; on the
+/// `n = 16` benchmark problems it needs 7.3 iterations on average, Frobenius-norm scaling 9.1),
+/// switched off near convergence ([`SIGN_SCALING_OFF`]); the inverse (and `det Z` from its
+/// pivots) by Gauss-Jordan elimination ([`invert_gj`]). Then, as `(sign(H) + I) [I; X'] = 0`,
+/// the overdetermined system `[Z12; Z22 + I] X' = -[Z11 + I; Z21]` by Householder least
+/// squares ([`lstsq`]).
+fn sign_subspace(h: &[f64], n: usize) -> Option<Mat<f64>> {
+    #[cfg(target_arch = "x86_64")]
+    if have_avx2_fma() {
+        // SAFETY: the CPU supports AVX2 and FMA (checked at run time just above).
+        return unsafe { sign_subspace_avx2(h, n) };
+    }
+    sign_subspace_impl::<false>(h, n)
+}
+
+/// [`sign_subspace_impl`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA ([`have_avx2_fma`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn sign_subspace_avx2(h: &[f64], n: usize) -> Option<Mat<f64>> {
+    sign_subspace_impl::<true>(h, n)
+}
+
+/// The work of [`sign_subspace`]; `FMA` selects fused multiply-adds in the elimination.
+#[inline(always)]
+fn sign_subspace_impl<const FMA: bool>(h: &[f64], n: usize) -> Option<Mat<f64>> {
+    let m = 2 * n;
+    let mut z = h.to_vec();
+    let mut zi = vec![0.0; m * m];
+    let mut perm = vec![0_usize; m];
+    let mut f = vec![0.0; m];
+    let mut scale = true;
+    let mut converged = false;
+    let mut prev_rel = f64::INFINITY;
+    for it in 1..=SIGN_MAX_ITERS {
+        zi.copy_from_slice(&z);
+        let log_det = invert_gj::<FMA>(&mut zi, m, &mut perm, &mut f)?;
+        // Determinantal scaling c = |det Z|^(-1/m) (the pivots of the elimination give det Z).
+        let c = if scale { (-log_det / m as f64).exp() } else { 1.0 };
+        if !(c.is_finite() && c > 0.0) {
+            return None;
+        }
+        let (a0, a1) = (0.5 * c, 0.5 / c);
+        let (mut change, mut norm) = (0.0_f64, 0.0_f64);
+        for (zc, zic) in z.chunks_exact_mut(m).zip(zi.chunks_exact(m)) {
+            let (mut dc, mut nc) = (0.0, 0.0);
+            for (v, &w) in zc.iter_mut().zip(zic) {
+                let new = a0 * *v + a1 * w;
+                dc += (new - *v).abs();
+                nc += new.abs();
+                *v = new;
+            }
+            change = change.max(dc);
+            norm = norm.max(nc);
+        }
+        if !(change.is_finite() && norm.is_finite()) {
+            return None;
+        }
+        if change <= SIGN_TOL * norm {
+            converged = true;
+            break;
+        }
+        let rel = change / norm;
+        if it >= SIGN_STALL_AFTER && !(rel < prev_rel) {
+            return None;
+        }
+        prev_rel = rel;
+        if change <= SIGN_SCALING_OFF * norm {
+            scale = false;
+        }
+    }
+    if !converged {
+        return None;
+    }
+    // [Z12; Z22 + I] X' = -[Z11 + I; Z21], column-major m x n each.
+    let mut lhs = vec![0.0; m * n];
+    let mut rhs = vec![0.0; m * n];
+    for j in 0..n {
+        for i in 0..m {
+            lhs[i + j * m] = z[i + (n + j) * m] + if i == n + j { 1.0 } else { 0.0 };
+            rhs[i + j * m] = -(z[i + j * m] + if i == j { 1.0 } else { 0.0 });
+        }
+    }
+    let xb = lstsq(&mut lhs, &mut rhs, m, n)?;
+    let mut x = Mat::from_fn(n, n, |i, j| xb[i + j * n]);
+    symmetrise(&mut x);
+    all_finite(x.as_ref()).then_some(x)
+}
+
+/// A column of `R` in [`lstsq`] counts as zero (rank deficient) below this times the largest
+/// column norm of the matrix.
+const LSTSQ_RANK_RTOL: f64 = 1e3 * f64::EPSILON;
+
+/// Least-squares solution of `A X = B` (`A` column-major `m x n` of full rank, `B` `m x k` with
+/// `k = n` here) by Householder QR (LAPACK `dgeqr2`/`dormqr`-style, unblocked); `a` and `b` are
+/// overwritten. Returns `X` column-major `n x n`, or `None` if `A` is numerically rank deficient.
+#[inline(always)]
+fn lstsq(a: &mut [f64], b: &mut [f64], m: usize, n: usize) -> Option<Vec<f64>> {
+    let k = b.len() / m;
+    let amax = a.chunks_exact(m).map(|c| c.iter().map(|v| v * v).sum::<f64>()).fold(0.0, f64::max);
+    let amax = amax.sqrt();
+    let mut diag = vec![0.0; n];
+    for j in 0..n {
+        let (left, right) = a.split_at_mut((j + 1) * m);
+        let col = &mut left[j * m..];
+        let alpha = col[j];
+        let sigma: f64 = col[j + 1..].iter().map(|v| v * v).sum();
+        let norm = (alpha * alpha + sigma).sqrt();
+        if !(norm > LSTSQ_RANK_RTOL * amax) {
+            return None;
+        }
+        // v = x - beta e_1 with beta = -sign(alpha) ||x||; H = I - v v^T / (beta (beta - alpha))...
+        // written as H = I - tau u u^T with u = v / v_0, u_0 = 1.
+        let beta = if alpha >= 0.0 { -norm } else { norm };
+        let v0 = alpha - beta;
+        let tau = -v0 / beta;
+        for v in col[j + 1..].iter_mut() {
+            *v /= v0;
+        }
+        col[j] = 1.0;
+        diag[j] = beta;
+        let u = &col[j..];
+        let apply = |c: &mut [f64]| {
+            let c = &mut c[j..];
+            let s: f64 = u.iter().zip(c.iter()).map(|(x, y)| x * y).sum::<f64>() * tau;
+            for (cv, &uv) in c.iter_mut().zip(u) {
+                *cv -= s * uv;
+            }
+        };
+        for c in right.chunks_exact_mut(m) {
+            apply(c);
+        }
+        for c in b.chunks_exact_mut(m) {
+            apply(c);
+        }
+    }
+    // Back substitution R X = (Q^T B)(0..n, :), R strictly upper part in a, diagonal in diag.
+    let mut x = vec![0.0; n * k];
+    for c in 0..k {
+        let bc = &b[c * m..c * m + n];
+        let xc = &mut x[c * n..(c + 1) * n];
+        for i in (0..n).rev() {
+            let mut v = bc[i];
+            for j in i + 1..n {
+                v -= a[i + j * m] * xc[j];
+            }
+            xc[i] = v / diag[i];
+        }
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
 /// Symplectic balancing: returns `d` (powers of two) such that the Hamiltonian of
@@ -498,12 +836,12 @@ fn residual(
     let n = a.nrows();
     let mut r = Mat::from_fn(n, n, |i, j| atx[(i, j)] + atx[(j, i)] - xsx[(i, j)] + q[(i, j)]);
     symmetrise(&mut r);
-    let denom = q.norm_l2() + 2.0 * atx.norm_l2() + xsx.norm_l2();
+    let denom = fro_norm(q) + 2.0 * fro_norm(atx.as_ref()) + fro_norm(xsx.as_ref());
     (r, denom)
 }
 
 fn rel_of(r: &Mat<f64>, denom: f64) -> f64 {
-    let nr = r.norm_l2();
+    let nr = fro_norm(r.as_ref());
     if denom > 0.0 {
         nr / denom
     } else if nr == 0.0 {
@@ -637,12 +975,7 @@ pub fn real_schur(f: MatRef<'_, f64>) -> Option<RealSchur> {
     if f.ncols() != nn || !all_finite(f) {
         return None;
     }
-    let mut h = Work { n: nn, d: vec![0.0; nn * nn] };
-    for j in 0..nn {
-        for i in 0..nn {
-            h.set(i, j, f[(i, j)]);
-        }
-    }
+    let mut h = work_copy(f);
     let mut v = Work { n: nn, d: vec![0.0; nn * nn] };
     for i in 0..nn {
         v.set(i, i, 1.0);
@@ -671,6 +1004,46 @@ pub fn real_schur(f: MatRef<'_, f64>) -> Option<RealSchur> {
     (all_finite(t.as_ref()) && all_finite(z.as_ref())).then_some(RealSchur { t, z, blocks })
 }
 
+fn work_copy(f: MatRef<'_, f64>) -> Work {
+    let nn = f.nrows();
+    let mut h = Work { n: nn, d: vec![0.0; nn * nn] };
+    for j in 0..nn {
+        for i in 0..nn {
+            h.set(i, j, f[(i, j)]);
+        }
+    }
+    h
+}
+
+/// The eigenvalues of a square matrix by the same Hessenberg reduction and Francis iteration as
+/// [`real_schur`], without accumulating Schur vectors and with the QR sweeps restricted to the
+/// active diagonal window (EISPACK `hqr`): about a third of the work of [`real_schur`]. The
+/// eigenvalues come in the same order as [`RealSchur::eigenvalues`] (complex pairs as
+/// `re + i im`, `re - i im`).
+///
+/// Returns `None` for a non-square or non-finite `F` or if the iteration does not converge.
+pub fn real_eigenvalues(f: MatRef<'_, f64>) -> Option<Vec<c64>> {
+    let nn = f.nrows();
+    if f.ncols() != nn || !all_finite(f) {
+        return None;
+    }
+    let mut h = work_copy(f);
+    let mut v = Work { n: 0, d: Vec::new() };
+    hessenberg(&mut h, &mut v);
+    let mut is_block = vec![false; nn];
+    francis_qr(&mut h, &mut v, &mut is_block)?;
+    let mut blocks = Vec::with_capacity(nn);
+    let mut k = 0;
+    while k < nn {
+        blocks.push(k);
+        k += if is_block[k] { 2 } else { 1 };
+    }
+    // Only the diagonal blocks of T are read.
+    let sch = RealSchur { t: h.to_mat(), z: Mat::zeros(0, 0), blocks };
+    let ev = sch.eigenvalues();
+    ev.iter().all(|z| z.re.is_finite() && z.im.is_finite()).then_some(ev)
+}
+
 /// Householder reduction of `h` to upper Hessenberg form, `v <- v Q` (EISPACK `orthes` and
 /// `ortran`); the entries below the subdiagonal are set to zero.
 fn hessenberg(h: &mut Work, v: &mut Work) {
@@ -680,6 +1053,7 @@ fn hessenberg(h: &mut Work, v: &mut Work) {
     }
     let high = n - 1;
     let mut ort = vec![0.0; n];
+    let mut gbuf = vec![0.0; n];
     for m in 1..high {
         let scale: f64 = (m..=high).map(|i| h.get(i, m - 1).abs()).sum();
         if scale == 0.0 {
@@ -696,25 +1070,35 @@ fn hessenberg(h: &mut Work, v: &mut Work) {
         }
         hh -= ort[m] * g;
         ort[m] -= g;
-        // H = (I - u u^T / hh) H (I - u u^T / hh).
+        // H = (I - u u^T / hh) H (I - u u^T / hh), on contiguous column slices.
+        let u = &ort[m..=high];
         for j in m..n {
+            let col = &mut h.d[j * n + m..=j * n + high];
             let mut f = 0.0;
-            for i in (m..=high).rev() {
-                f += ort[i] * h.get(i, j);
+            for (&o, &c) in u.iter().zip(col.iter()).rev() {
+                f += o * c;
             }
             f /= hh;
-            for i in m..=high {
-                h.set(i, j, h.get(i, j) - f * ort[i]);
+            for (c, &o) in col.iter_mut().zip(u) {
+                *c -= f * o;
             }
         }
-        for i in 0..=high {
-            let mut f = 0.0;
-            for j in (m..=high).rev() {
-                f += ort[j] * h.get(i, j);
+        // Row sums g_i = sum_j u_j h_ij (accumulated in the same order, j descending).
+        let rows = &mut gbuf[..=high];
+        rows.fill(0.0);
+        for j in (m..=high).rev() {
+            let o = ort[j];
+            for (gi, &c) in rows.iter_mut().zip(&h.d[j * n..=j * n + high]) {
+                *gi += o * c;
             }
-            f /= hh;
-            for j in m..=high {
-                h.set(i, j, h.get(i, j) - f * ort[j]);
+        }
+        for gi in rows.iter_mut() {
+            *gi /= hh;
+        }
+        for j in m..=high {
+            let o = ort[j];
+            for (c, &gi) in h.d[j * n..=j * n + high].iter_mut().zip(rows.iter()) {
+                *c -= gi * o;
             }
         }
         // Column m - 1 is not touched by the two updates: below the subdiagonal it keeps the
@@ -722,8 +1106,9 @@ fn hessenberg(h: &mut Work, v: &mut Work) {
         ort[m] *= scale;
         h.set(m, m - 1, scale * g);
     }
-    // Accumulate V = Q (EISPACK ortran), backwards.
-    for m in (1..high).rev() {
+    // Accumulate V = Q (EISPACK ortran), backwards; skipped without Schur vectors (`v.n == 0`).
+    let accumulate = v.n > 0;
+    for m in (1..high).rev().filter(|_| accumulate) {
         let hm = h.get(m, m - 1);
         if hm == 0.0 {
             continue;
@@ -732,15 +1117,17 @@ fn hessenberg(h: &mut Work, v: &mut Work) {
         for i in m + 1..=high {
             ort[i] = h.get(i, m - 1);
         }
+        let u = &ort[m..=high];
         for j in m..=high {
+            let col = &mut v.d[j * n + m..=j * n + high];
             let mut g = 0.0;
-            for i in m..=high {
-                g += ort[i] * v.get(i, j);
+            for (&o, &c) in u.iter().zip(col.iter()) {
+                g += o * c;
             }
             // Double division avoids a possible underflow.
             g = (g / ort[m]) / hm;
-            for i in m..=high {
-                v.set(i, j, v.get(i, j) + g * ort[i]);
+            for (c, &o) in col.iter_mut().zip(u) {
+                *c += g * o;
             }
         }
     }
@@ -814,17 +1201,19 @@ fn francis_qr(h: &mut Work, v: &mut Work, is_block: &mut [bool]) -> Option<()> {
                 let r = (p * p + q * q).sqrt();
                 p /= r;
                 q /= r;
-                for j in nu - 1..nn {
+                // Without Schur vectors only the 2 x 2 block itself is needed.
+                let (jend, ilo) = if v.n > 0 { (nn, 0) } else { (nu + 1, nu - 1) };
+                for j in nu - 1..jend {
                     let z = h.get(nu - 1, j);
                     h.set(nu - 1, j, q * z + p * h.get(nu, j));
                     h.set(nu, j, q * h.get(nu, j) - p * z);
                 }
-                for i in 0..=nu {
+                for i in ilo..=nu {
                     let z = h.get(i, nu - 1);
                     h.set(i, nu - 1, q * z + p * h.get(i, nu));
                     h.set(i, nu, q * h.get(i, nu) - p * z);
                 }
-                for i in 0..nn {
+                for i in 0..v.n {
                     let z = v.get(i, nu - 1);
                     v.set(i, nu - 1, q * z + p * v.get(i, nu));
                     v.set(i, nu, q * v.get(i, nu) - p * z);
@@ -938,35 +1327,43 @@ fn francis_qr(h: &mut Work, v: &mut Work, is_block: &mut [bool]) -> Option<()> {
                 let z = r / s;
                 q /= p;
                 r /= p;
-                // Row modification.
-                for j in k..nn {
-                    let mut p = h.get(k, j) + q * h.get(k + 1, j);
+                // Row modification (without Schur vectors only the active window l..=nu).
+                let (jend, ilo) = if v.n > 0 { (nn, 0) } else { (nu + 1, l) };
+                let width = if notlast { 3 } else { 2 };
+                for j in k..jend {
+                    let c = &mut h.d[j * nn + k..j * nn + k + width];
+                    let mut p = c[0] + q * c[1];
                     if notlast {
-                        p += r * h.get(k + 2, j);
-                        h.set(k + 2, j, h.get(k + 2, j) - p * z);
+                        p += r * c[2];
+                        c[2] -= p * z;
                     }
-                    h.set(k, j, h.get(k, j) - p * x);
-                    h.set(k + 1, j, h.get(k + 1, j) - p * y);
+                    c[0] -= p * x;
+                    c[1] -= p * y;
                 }
-                // Column modification.
-                for i in 0..=nu.min(k + 3) {
-                    let mut p = x * h.get(i, k) + y * h.get(i, k + 1);
+                // Column modification, then the accumulation, on contiguous column slices.
+                let reflect = |cols: &mut [f64], n: usize, rows: core::ops::Range<usize>| {
+                    let (c0, rest) = cols.split_at_mut(n);
+                    let (c1, c2) = rest.split_at_mut(n);
+                    let (c0, c1) = (&mut c0[rows.clone()], &mut c1[rows.clone()]);
                     if notlast {
-                        p += z * h.get(i, k + 2);
-                        h.set(i, k + 2, h.get(i, k + 2) - p * r);
+                        let c2 = &mut c2[rows];
+                        for ((a0, a1), a2) in c0.iter_mut().zip(c1.iter_mut()).zip(c2.iter_mut()) {
+                            let p = x * *a0 + y * *a1 + z * *a2;
+                            *a2 -= p * r;
+                            *a0 -= p;
+                            *a1 -= p * q;
+                        }
+                    } else {
+                        for (a0, a1) in c0.iter_mut().zip(c1.iter_mut()) {
+                            let p = x * *a0 + y * *a1;
+                            *a0 -= p;
+                            *a1 -= p * q;
+                        }
                     }
-                    h.set(i, k, h.get(i, k) - p);
-                    h.set(i, k + 1, h.get(i, k + 1) - p * q);
-                }
-                // Accumulate the transformation.
-                for i in 0..nn {
-                    let mut p = x * v.get(i, k) + y * v.get(i, k + 1);
-                    if notlast {
-                        p += z * v.get(i, k + 2);
-                        v.set(i, k + 2, v.get(i, k + 2) - p * r);
-                    }
-                    v.set(i, k, v.get(i, k) - p);
-                    v.set(i, k + 1, v.get(i, k + 1) - p * q);
+                };
+                reflect(&mut h.d[k * nn..(k + width) * nn], nn, ilo..nu.min(k + 3) + 1);
+                if v.n > 0 {
+                    reflect(&mut v.d[k * nn..(k + width) * nn], nn, 0..nn);
                 }
             }
         }
@@ -1108,14 +1505,15 @@ pub fn solve_lyapunov_dyn(f: MatRef<'_, f64>, c: MatRef<'_, f64>) -> Option<Mat<
 /// symmetric stabilising solution, for any dimension `n`.
 ///
 /// `S` may be indefinite (H-infinity). The algorithm is described in the
-/// [module documentation](self): balanced Hamiltonian, faer eigendecomposition, orthonormal basis
-/// of the stable invariant subspace, `X = X2 X1^-1` by pivoted LU, symmetrisation, and up to
+/// [module documentation](self): balanced Hamiltonian, stable invariant subspace by the matrix
+/// sign function and least squares (falling back to faer's eigendecomposition, an orthonormal
+/// basis and `X = X2 X1^-1` by pivoted LU), symmetrisation, and up to
 /// [`DynOptions::max_refinement_steps`] guarded Newton-Kleinman steps. A solution is returned only
 /// after it has been verified (finite, stabilising, small residual, and `X >= 0` if required).
 ///
 /// # Accuracy
 /// Relative residual near round-off; forward error about `cond(CARE) * eps` (measured
-/// `<= 1e-12` on the CAREX examples 1.3, 1.4, 1.5, 1.6 and 2.9).
+/// `<= 1e-12` on the CAREX examples 1.3, 1.4, 1.5, 1.6 and 2.9, with both subspace methods).
 ///
 /// # Errors
 /// * [`DynRiccatiError::Empty`], [`DynRiccatiError::NotSquare`],
@@ -1183,7 +1581,13 @@ pub fn solve_care_dyn(
         (false, true) => -qb[(i - n, j)],
         (false, false) => -ab[(j - n, i - n)],
     });
-    let h_norm = h.norm_l2();
+    let h_norm = fro_norm(h.as_ref());
+
+    if opts.sign_function {
+        if let Some(sol) = solve_by_sign(a, s, q, &d, h.as_ref(), h_norm, opts) {
+            return Ok(sol);
+        }
+    }
 
     let eig = h.eigen().map_err(|_| DynRiccatiError::NotConverged)?;
     let lam = eig.S().column_vector();
@@ -1259,6 +1663,84 @@ pub fn solve_care_dyn(
         return Err(DynRiccatiError::NonFiniteResult);
     }
 
+    refine_and_verify(a, s, q, x, rcond, rel_margin, SubspaceMethod::Eigenvectors, opts)
+}
+
+/// `rcond_1(U1)` of the orthonormal basis `[U1; U2] = [I; X'] R^-1` of a graph subspace, `X'`
+/// symmetric: `U1 = R^-1` with `R^T R = I + X'^2` (Cholesky), so
+/// `rcond_1(U1) = 1 / (||R||_1 ||R^-1||_1)`. `None` if the Cholesky factorisation fails.
+fn graph_basis_rcond(xb: MatRef<'_, f64>) -> Option<f64> {
+    let n = xb.nrows();
+    let mut g = xb.transpose() * xb;
+    for i in 0..n {
+        g[(i, i)] += 1.0;
+    }
+    let llt = g.llt(Side::Lower).ok()?;
+    let l = llt.L();
+    let mut li = Mat::<f64>::identity(n, n);
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(l, li.as_mut(), faer::Par::Seq);
+    // ||R||_1 = ||L^T||_1 = ||L||_inf, and likewise for the inverse.
+    let norm_inf = |m: MatRef<'_, f64>| {
+        (0..n).map(|i| (0..n).map(|j| m[(i, j)].abs()).sum::<f64>()).fold(0.0, f64::max)
+    };
+    let p = norm_inf(l) * norm_inf(li.as_ref());
+    (p.is_finite() && p > 0.0).then(|| 1.0 / p)
+}
+
+/// Step 3-4 by the matrix sign function ([`sign_subspace`]) on the balanced Hamiltonian `h`,
+/// then the shared refinement and verification. `None` if any of it fails (the caller then runs
+/// the eigenvector method, which also classifies the failure), including an imaginary-axis
+/// margin below [`DynOptions::imag_axis_rtol`]: the Hamiltonian's eigenvalues are those of the
+/// closed loop `A - S X` and their negatives, so the margin is `-max Re lambda(A - S X) / ||H||_F`.
+fn solve_by_sign(
+    a: MatRef<'_, f64>,
+    s: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    d: &[f64],
+    h: MatRef<'_, f64>,
+    h_norm: f64,
+    opts: &DynOptions,
+) -> Option<DynSolution> {
+    let n = a.nrows();
+    let m = 2 * n;
+    let mut hcol = Vec::with_capacity(m * m);
+    for j in 0..m {
+        for i in 0..m {
+            hcol.push(h[(i, j)]);
+        }
+    }
+    let xb = sign_subspace(&hcol, n)?;
+    let rcond = graph_basis_rcond(xb.as_ref())?;
+    if !(rcond >= opts.min_rcond) {
+        return None;
+    }
+    let x = Mat::from_fn(n, n, |i, j| d[i] * xb[(i, j)] * d[j]);
+    if !all_finite(x.as_ref()) {
+        return None;
+    }
+    let mut sol =
+        refine_and_verify(a, s, q, x, rcond, 0.0, SubspaceMethod::SignFunction, opts).ok()?;
+    let margin = if h_norm > 0.0 { -sol.diagnostics.max_closed_loop_real / h_norm } else { 0.0 };
+    if !(margin > opts.imag_axis_rtol) {
+        return None;
+    }
+    sol.diagnostics.imag_axis_margin = margin;
+    Some(sol)
+}
+
+/// Refinement and verification shared by both subspace methods: guarded Newton-Kleinman steps
+/// from `x` (symmetric, unbalanced), then the checks of step 6 of the module documentation.
+#[allow(clippy::too_many_arguments)]
+fn refine_and_verify(
+    a: MatRef<'_, f64>,
+    s: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    mut x: Mat<f64>,
+    rcond: f64,
+    rel_margin: f64,
+    method: SubspaceMethod,
+    opts: &DynOptions,
+) -> Result<DynSolution, DynRiccatiError> {
     // Guarded Newton-Kleinman refinement. The real Schur form of the closed loop A - S X is
     // computed once per accepted X: it solves the next step's Lyapunov equation and, for the
     // final X, gives the closed-loop eigenvalues for the verification.
@@ -1282,7 +1764,7 @@ pub fn solve_care_dyn(
         let xn = &x + &dx;
         let (rn, dn) = residual(a, s, q, xn.as_ref());
         let reln = rel_of(&rn, dn);
-        if reln.is_finite() && rn.norm_l2() < r.norm_l2() {
+        if reln.is_finite() && fro_norm(rn.as_ref()) < fro_norm(r.as_ref()) {
             x = xn;
             r = rn;
             rel = reln;
@@ -1326,7 +1808,9 @@ pub fn solve_care_dyn(
             imag_axis_margin: rel_margin,
             refinement_steps: steps,
             rel_residual_unrefined: rel_unrefined,
+            method,
         },
+        closed_loop_schur: schur,
     })
 }
 

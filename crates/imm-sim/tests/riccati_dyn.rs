@@ -7,8 +7,8 @@
 
 use faer::{Mat, MatRef, mat};
 use imm_sim::riccati_dyn::{
-    DynOptions, DynRiccatiError, DynSolution, hinf_quadratic_dyn, lqr_quadratic_dyn,
-    solve_care_dyn, solve_lyapunov_dyn,
+    DynOptions, DynRiccatiError, DynSolution, SubspaceMethod, hinf_quadratic_dyn,
+    lqr_quadratic_dyn, solve_care_dyn, solve_lyapunov_dyn,
 };
 use proptest::prelude::*;
 use proptest::test_runner::FileFailurePersistence;
@@ -97,29 +97,48 @@ fn run_carex(name: &str, tol: f64) -> DynSolution {
     );
     assert!(err <= tol, "{name}: forward error {err:e} > {tol:e}");
     assert!(sol.diagnostics.max_closed_loop_real < 0.0);
+    // The default path is the sign function; the eigenvector method (its fallback) must meet
+    // the same tolerance on its own.
+    assert_eq!(sol.diagnostics.method, SubspaceMethod::SignFunction, "{name}");
+    let eig_opts = DynOptions { sign_function: false, ..DynOptions::default() };
+    let eig = solve_care_dyn(e.a.as_ref(), s.as_ref(), e.q.as_ref(), &eig_opts)
+        .unwrap_or_else(|err| panic!("{name} (eigenvectors): {err}"));
+    assert_eq!(eig.diagnostics.method, SubspaceMethod::Eigenvectors);
+    let err_eig = rel_err(eig.x.as_ref(), e.x_ref.as_ref());
+    println!(
+        "{name}: eigenvector method forward error {err_eig:.2e}, steps {}, rcond(X1) {:.1e}",
+        eig.diagnostics.refinement_steps, eig.diagnostics.rcond_x1
+    );
+    assert!(err_eig <= tol, "{name}: eigenvector forward error {err_eig:e} > {tol:e}");
     sol
 }
 
 // Tolerances: forward error of a backward-stable solver is about cond * eps; the CAREX `cond`
 // field is the exact (Kronecker) condition number for 1.3-1.6 and a power-iteration estimate
-// for 2.9. Each constant is the measured error rounded up by about one order of magnitude.
+// for 2.9. Each constant is the measured error rounded up by about one order of magnitude. The
+// numbers are those of the default sign-function path; `run_carex` also checks the eigenvector
+// method (its fallback) against the same tolerance (measured values in parentheses as "eig").
 
-/// CAREX 1.3 (L-1011, n = 4, cond 2.0e1): measured 5.4e-17 (cond * eps = 4e-15).
+/// CAREX 1.3 (L-1011, n = 4, cond 2.0e1): measured 4.8e-16 (eig 1.0e-15; cond * eps = 4e-15).
 const TOL_CAREX_1_3: f64 = 1e-14;
-/// CAREX 1.4 (distillation column, n = 8, cond 5.2e1, indefinite Q and X): measured 1.5e-16.
+/// CAREX 1.4 (distillation column, n = 8, cond 5.2e1, indefinite Q and X): measured 4.9e-16
+/// (eig 2.3e-15).
 const TOL_CAREX_1_4: f64 = 1e-14;
-/// CAREX 1.5 (ammonia reactor, n = 9, cond 9.4e2): measured 9.5e-16 (cond * eps = 2e-13).
+/// CAREX 1.5 (ammonia reactor, n = 9, cond 9.4e2): measured 1.3e-15 (eig 1.2e-16; cond * eps =
+/// 2e-13).
 const TOL_CAREX_1_5: f64 = 1e-13;
 /// CAREX 1.6 (J-100 jet engine, n = 30): ill-conditioned, cond 3.7e9, so the a-priori bound
-/// cond * eps = 8e-7 would allow far more; measured 5.7e-16 after two Newton steps (5.2e-15
-/// unrefined; scipy 4.5e-15, SLICOT SB02MD 4.9e-12). The tolerance keeps 2-3 orders of margin.
+/// cond * eps = 8e-7 would allow far more; measured 5.2e-17 after one Newton step (1.4e-14
+/// unrefined; eig 3.2e-16; scipy 4.5e-15, SLICOT SB02MD 4.9e-12). The tolerance keeps 2-3 orders
+/// of margin.
 const TOL_CAREX_1_6: f64 = 1e-13;
-/// CAREX 2.9 LQR (B-767 flutter, n = 55, cond ~5.3e12, cond * eps = 1e-3): measured 2.0e-16
-/// (6.0e-13 unrefined; scipy 5.4e-15, SB02MD 3.4e-6).
+/// CAREX 2.9 LQR (B-767 flutter, n = 55, cond ~5.3e12, cond * eps = 1e-3): measured 3.3e-17
+/// (1.5e-14 unrefined; eig 2.0e-16; scipy 5.4e-15, SB02MD 3.4e-6).
 const TOL_CAREX_2_9_LQR: f64 = 1e-13;
-/// CAREX 2.9 Kalman (dual data, n = 55, cond ~2.4e11, cond * eps = 5e-5): measured 9.8e-13
-/// (1.4e-12 unrefined; scipy 1.2e-12, SB02MD 1.8e-7). X_ref itself moved by 1.2e-12 in its last
-/// high-precision correction, so errors near 1e-12 are at the level of the reference.
+/// CAREX 2.9 Kalman (dual data, n = 55, cond ~2.4e11, cond * eps = 5e-5): measured 3.7e-13
+/// (no refinement step accepted; eig 1.4e-12; scipy 1.2e-12, SB02MD 1.8e-7). X_ref itself moved
+/// by 1.2e-12 in its last high-precision correction, so errors near 1e-12 are at the level of the
+/// reference.
 const TOL_CAREX_2_9_KALMAN: f64 = 1e-11;
 
 #[test]
@@ -150,6 +169,46 @@ fn carex_2_9_lqr_n55() {
 #[test]
 fn carex_2_9_kalman_n55() {
     run_carex("carex2.9_kalman_n55", TOL_CAREX_2_9_KALMAN);
+}
+
+/// Sign-function and eigenvector solutions of the same well-conditioned random problems agree to
+/// this (relative, Frobenius; measured up to 4e-13); both are refined to the rounding level, so
+/// they differ by about `cond * eps`.
+const TOL_METHODS_AGREE: f64 = 1e-11;
+
+#[test]
+fn sign_function_and_eigenvectors_agree() {
+    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1_u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let eig_opts = DynOptions { sign_function: false, ..DynOptions::default() };
+    for n in [2, 5, 9, 16, 24, 40] {
+        for _ in 0..3 {
+            let a = Mat::from_fn(n, n, |_, _| next() / (n as f64).sqrt());
+            // Well-conditioned: about n / 4 inputs and Q >= I.
+            let m = (n / 4).max(2);
+            let b = Mat::from_fn(n, m, |_, _| next());
+            let c = Mat::from_fn(n, n, |_, _| next());
+            let mut q = &c * c.transpose() / n as f64;
+            for i in 0..n {
+                q[(i, i)] += 1.0;
+            }
+            let s = lqr_quadratic_dyn(b.as_ref(), Mat::<f64>::identity(m, m).as_ref()).expect("S");
+            let opts = DynOptions::default();
+            let x1 = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &opts).expect("sign");
+            let x2 = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &eig_opts).expect("eig");
+            assert_eq!(x1.diagnostics.method, SubspaceMethod::SignFunction, "n = {n}");
+            let err = rel_err(x1.x.as_ref(), x2.x.as_ref());
+            println!("n = {n}: |X_sign - X_eig| / |X_eig| = {err:.1e}");
+            assert!(err <= TOL_METHODS_AGREE, "n = {n}: {err:e}");
+            let (m1, m2) = (x1.diagnostics.imag_axis_margin, x2.diagnostics.imag_axis_margin);
+            assert!((m1 - m2).abs() <= 1e-6 * m2, "n = {n}: margins {m1:e} vs {m2:e}");
+        }
+    }
 }
 
 /// scipy fixtures are random, modestly conditioned problems; scipy's own relative residual
