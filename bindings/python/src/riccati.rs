@@ -936,22 +936,6 @@ fn output<'py>(py: Python<'py>, sol: &Sol, diagnostics: bool) -> PyResult<XOut<'
     Ok((x, d))
 }
 
-/// Clears the upper halves of the AVX registers (`vzeroupper`) before the SSE2-compiled solvers
-/// run. Callers such as OpenBLAS (numpy, scipy) can leave them dirty; on Intel cores every
-/// legacy-SSE instruction then carries a false dependency on the upper state, which made a
-/// 4-state solve right after a scipy call about 1.7x slower (12.6 us vs 7.2 us measured in a
-/// loop with and without interleaved scipy calls).
-#[inline]
-pub(crate) fn clear_avx_upper() {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: the CPU supports AVX (checked just above); `vzeroupper` only zeroes the upper
-        // halves of the vector registers, which hold no live value across this call (the
-        // surrounding code is compiled without AVX).
-        unsafe { core::arch::x86_64::_mm256_zeroupper() }
-    }
-}
-
 /// `solve_continuous_are(a, b, q, r)`: the stabilising `X` of
 /// `A^T X + X A - X B R^-1 B^T X + Q = 0`, with its diagnostics if asked for.
 #[pyfunction]
@@ -964,7 +948,6 @@ pub fn solve_lqr<'py>(
     r: PyReadonlyArray2<'py, f64>,
     diagnostics: bool,
 ) -> PyResult<XOut<'py>> {
-    clear_avx_upper();
     let (a, b, q, r) =
         (RowMat::from_py(&a), RowMat::from_py(&b), RowMat::from_py(&q), RowMat::from_py(&r));
     let run = || -> Res<Sol> {
