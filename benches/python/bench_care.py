@@ -2,14 +2,16 @@
 python-control (control.care, the slycot SB02MD path when slycot is installed), on random
 stabilisable LQR problems of n = 4, 8 and 16 states (m = 2 inputs), in one run.
 
-Usage: python benches/python/bench_care.py [--repeat 200] [--batch 8] [--cold] [--sizes 4 8 16]
+Usage: python benches/python/bench_care.py [--repeat 200] [--batch 32] [--cold] [--sizes 4 8 16]
 
 Each solver is timed per call (Python call overhead and argument conversion included) after a
 warm-up, cycling through a few problems. Rounds interleave the solvers (so that load from other
 processes on a shared machine hits all of them alike); in each round every solver makes one
 untimed call (its code and data back in the caches after the other solvers ran) and then
 `--batch` timed calls in a row, and the round's time per call is recorded: the steady state of
-calls in a loop, as `timeit` measures it. `--cold` times single calls without that warm-up
+calls in a loop, as `timeit` measures it. The caches and branch predictors refill over several
+calls (measured for n = 4: about 10 us per call over a batch of 8, 8.6 us over 32, 7.3 us with
+no other solver in between), hence the default of 32. `--cold` times single calls without that warm-up
 (each starts with the caches left behind by the other solvers: measured here, a 4-state
 imm_control call then takes ~32 us instead of ~8 us, while scipy's ~500 us call hides it).
 The medians over `--repeat` rounds and the ratios scipy / imm_control and control /
@@ -79,7 +81,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
     ap.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16])
-    ap.add_argument("--batch", type=int, default=8, help="timed calls per solver per round")
+    ap.add_argument("--batch", type=int, default=32, help="timed calls per solver per round")
     ap.add_argument("--cold", action="store_true", help="no untimed warm-up call per round")
     args = ap.parse_args()
     if args.repeat < 1 or args.batch < 1:
