@@ -60,31 +60,35 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
         let g = -sign(ss.sqrt(), v[k + 1]);
         let hh = ss - v[k + 1] * g;
         v[k + 1] -= g;
-        // From the left: rows k+1.., columns k+1..; column k becomes (scale*g, 0, ...).
+        // From the left: rows k+1.., columns j0..; column k is then set to (scale*g, 0, ...).
+        // For K >= 8, j0 = 0: whole rows of compile-time length, which unroll and vectorise
+        // (the columns < k of these rows are zero and stay so); smaller K (the 4 x 4 closed
+        // loops, and targets without SIMD) keep the shorter loops from k+1.
+        let j0 = if K >= 8 { 0 } else { k + 1 };
         let mut f = [zero; K];
         for (row, &vi) in h[k + 1..].iter().zip(v[k + 1..].iter()) {
-            for (fj, &hv) in f[k + 1..].iter_mut().zip(row[k + 1..].iter()) {
+            for (fj, &hv) in f[j0..].iter_mut().zip(row[j0..].iter()) {
                 *fj += vi * hv;
             }
         }
-        for fj in f[k + 1..].iter_mut() {
+        for fj in f[j0..].iter_mut() {
             *fj /= hh;
         }
         for (row, &vi) in h[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
-            for (hv, &fj) in row[k + 1..].iter_mut().zip(f[k + 1..].iter()) {
+            for (hv, &fj) in row[j0..].iter_mut().zip(f[j0..].iter()) {
                 *hv -= fj * vi;
             }
             row[k] = zero;
         }
         h[k + 1][k] = scale * g;
-        // From the right: all rows, columns k+1...
+        // From the right: all rows, columns j0.. (`v` is zero in the columns <= k).
         for row in h.iter_mut() {
             let mut f = zero;
-            for (&hv, &vj) in row[k + 1..].iter().zip(v[k + 1..].iter()) {
+            for (&hv, &vj) in row[j0..].iter().zip(v[j0..].iter()) {
                 f += hv * vj;
             }
             f /= hh;
-            for (hv, &vj) in row[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
+            for (hv, &vj) in row[j0..].iter_mut().zip(v[j0..].iter()) {
                 *hv -= f * vj;
             }
         }
