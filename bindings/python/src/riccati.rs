@@ -125,7 +125,7 @@ pub struct Sol {
     /// Why the fixed-size path was not used, when it failed and faer succeeded.
     pub fallback_reason: Option<String>,
     /// The real Schur form of `A - S X` for this `x`, when the solver computed one (faer path),
-    /// reused by [`polish`].
+    /// reused by the polishing Newton steps (`polish`).
     pub schur: Option<RealSchur>,
 }
 
