@@ -176,15 +176,19 @@ fn carex_2_9_kalman_n55() {
 /// they differ by about `cond * eps`.
 const TOL_METHODS_AGREE: f64 = 1e-11;
 
-#[test]
-fn sign_function_and_eigenvectors_agree() {
-    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
-    let mut next = move || {
+/// Uniform numbers in [-1, 1) from the xorshift64 generator with this seed (deterministic).
+fn xorshift(mut state: u64) -> impl FnMut() -> f64 {
+    move || {
         state ^= state << 13;
         state ^= state >> 7;
         state ^= state << 17;
         (state >> 11) as f64 / (1_u64 << 53) as f64 * 2.0 - 1.0
-    };
+    }
+}
+
+#[test]
+fn sign_function_and_eigenvectors_agree() {
+    let mut next = xorshift(0x9e37_79b9_7f4a_7c15);
     let eig_opts = DynOptions { sign_function: false, ..DynOptions::default() };
     for n in [2, 5, 9, 16, 24, 40] {
         for _ in 0..3 {
@@ -491,13 +495,7 @@ fn large_n_refines_with_bartels_stewart() {
     /// Bartels-Stewart, `O(n eps)` with n = 70.
     const LYAP_RESIDUAL_TOL: f64 = 1e-13;
     let n = 70;
-    let mut state = 0x2545_f491_4f6c_dd1d_u64;
-    let mut next = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1_u64 << 53) as f64 * 2.0 - 1.0
-    };
+    let mut next = xorshift(0x2545_f491_4f6c_dd1d);
     // Diagonal in [-2, -1], off-diagonal noise 0.05: well conditioned (with diagonal entries
     // near zero, ||X|| reached 4e5 and scipy's own relative residual was 7e-11).
     let a = Mat::from_fn(n, n, |i, j| if i == j { -1.5 + 0.5 * next() } else { 0.05 * next() });
