@@ -89,9 +89,10 @@ impl<T: Real> Design<T> {
             design_position: c(0.05),
             schedule_velocities: sv,
             schedule_len: 7,
-            // One Newton step after the eigenvector solution: on this design that solution is
-            // already accurate to ~1e-16 (the scaled-IMM fixtures), so a second (chord) step
-            // changes no digit of the gain and costs ~0.4 us per every-tick solve.
+            // One Newton step after the eigenvector solution: the second (chord) step of the
+            // solver's default costs 0.2 us per solve (criterion `riccati/n4_f64` 4.73 us vs
+            // `n4_f64_default` 4.95 us) and leaves the firmware's every-tick rmse_v
+            // (3.735721e-6 m/s) and every closed-loop test unchanged.
             riccati: Options { max_refinement_steps: 1, ..Options::default() },
         }
     }
