@@ -3,8 +3,12 @@
 //! `riccati/n4_f64` (cold, one refinement step: the configuration issue 3 sets the target for),
 //! `riccati/n4_f64_default` (cold, default options: up to 2 guarded Newton steps),
 //! `riccati/n4_f32`, `riccati/n8_f64`, `riccati/n4_f64_warm` (refinement from the solution at a
-//! neighbouring operating point), `riccati/min_rho_n4` (bisection to rtol 1e-3) — all on the
-//! scaled IMM design of model.md section 6 except n8 (a random stabilisable LQR problem).
+//! neighbouring operating point with the options of the controller's warm policy: one Newton
+//! step, the closed loop proven Hurwitz by the Lyapunov certificate without computing its
+//! eigenvalues), `riccati/n4_f64_warm_default` (the same with default options: up to two
+//! Newton steps and the closed-loop eigenvalues), `riccati/min_rho_n4` (bisection to rtol
+//! 1e-3) — all on the scaled IMM design of model.md section 6 except n8 (a random
+//! stabilisable LQR problem).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imm_control::core::riccati::{
@@ -56,7 +60,15 @@ fn bench(c: &mut Criterion) {
     });
     let x_prev = solve_care(&a, &s, &q, &o).unwrap().x;
     assert!(refine_care(&a2, &s, &q, &x_prev, &o).is_ok());
+    let warm = Options { closed_loop_eigenvalues: false, ..one_step };
+    let sol = refine_care(&a2, &s, &q, &x_prev, &warm).unwrap();
+    assert_eq!(sol.diagnostics.rcond_x1, 1.0, "the warm start fell back to a cold solve");
     g.bench_function("n4_f64_warm", |bch| {
+        bch.iter(|| {
+            refine_care(black_box(&a2), black_box(&s), black_box(&q), black_box(&x_prev), &warm)
+        })
+    });
+    g.bench_function("n4_f64_warm_default", |bch| {
         bch.iter(|| {
             refine_care(black_box(&a2), black_box(&s), black_box(&q), black_box(&x_prev), &o)
         })

@@ -1,7 +1,7 @@
 //! Instruction-count profile of the fixed-size Riccati solver (N = 4, the benchmark's IMM case).
 //!
 //! `scripts/profile_riccati.sh` runs this under callgrind (instructions per solve): `cold` = `riccati/n4_f64`'s call,
-//! `warm` = `riccati/n4_f64_warm`'s call, each repeated `reps` times (argument 2, default 1000);
+//! `warm` = `riccati/n4_f64_warm`'s call, `warm_default` = `riccati/n4_f64_warm_default`'s, each repeated `reps` times (argument 2, default 1000);
 //! `vd1` = one `closed_loop/vd1_every_tick` run.
 
 use imm_control::core::riccati::{Options, hinf_quadratic, refine_care, solve_care};
@@ -25,6 +25,9 @@ fn main() {
     let s =
         hinf_quadratic(&b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).expect("valid weights");
     let o = Options::default();
+    // The options of `riccati/n4_f64_warm` (the controller's warm policy).
+    let one_step = Options { max_refinement_steps: 1, ..o };
+    let warm = Options { closed_loop_eigenvalues: false, ..one_step };
     let x_prev = solve_care(&a, &s, &q, &o).expect("the IMM design point is solvable").x;
     if mode == "vd1" {
         let run = imm_control::sim::simulate(imm_control::sim::SimConfig::nominal(
@@ -37,8 +40,11 @@ fn main() {
     let mut steps = 0u32;
     for _ in 0..reps {
         let sol = match mode {
-            "warm" => refine_care(black_box(&a2), black_box(&s), black_box(&q), &x_prev, &o),
-            _ => solve_care(black_box(&a), black_box(&s), black_box(&q), &o),
+            "warm" => refine_care(black_box(&a2), black_box(&s), black_box(&q), &x_prev, &warm),
+            "warm_default" => {
+                refine_care(black_box(&a2), black_box(&s), black_box(&q), &x_prev, &o)
+            }
+            _ => solve_care(black_box(&a), black_box(&s), black_box(&q), &one_step),
         };
         steps += u32::from(sol.expect("solvable").diagnostics.refinement_steps);
     }

@@ -162,8 +162,11 @@ impl<T: Real> RobustTracker<T> {
         // One Newton-Kleinman step per tick: the previous tick's H is well inside the
         // quadratic-convergence basin (consecutive operating points differ little), so a second
         // step changes H by less than the residual tolerance; the acceptance checks still run.
+        // The tick reports the residual and min eig X, not the closed-loop eigenvalues: the
+        // Lyapunov certificate's bound proves the closed loop Hurwitz without them.
         let mut opts = self.design.riccati;
         opts.max_refinement_steps = 1;
+        opts.closed_loop_eigenvalues = false;
         let sol = riccati::refine_care(&p.a, &p.s, &self.qs, &self.h, &opts)?;
         let k = self.gain_of(&p.b, &sol.x);
         if !all_finite(&k) {

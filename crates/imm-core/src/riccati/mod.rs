@@ -31,7 +31,7 @@
 //!    Lyapunov certificate of `Ac = A - S X0` (see below).
 //! 8. Acceptance: relative residual `<= residual_tol` (on the caller's data; derived exactly from
 //!    the balanced one, see `newton::Residual::unbalanced_rel`); `A - S X` Hurwitz, proven by the
-//!    certificate of step 7 carried over to the final `X` (`newton::Certificate::covers`; the
+//!    certificate of step 7 carried over to the final `X` (`newton::Certificate::max_re_bound`; the
 //!    reported closed-loop eigenvalues are then the Hamiltonian's stable ones), or else by
 //!    `max Re eig(A - S X) < 0` (the same QR algorithm, eigenvalues only, on exact `N x N`
 //!    arrays, `schur::eigenvalues`); optionally `X > 0`. Anything else is a named
@@ -48,8 +48,10 @@
 //! Lyapunov residual is below 1/2 including its rounding bound, which proves `Re l < 0` for
 //! every eigenvalue `l` of `Ac` (Lyapunov's theorem; details at `newton::hurwitz_certificate`).
 //! A Hurwitz `Ac` too ill-conditioned to certify only costs a fallback to the cold solve. The
-//! returned `X` still passes the step-8 acceptance (residual and eigenvalue Hurwitz test of
-//! `A - S X`) either way.
+//! returned `X` still passes the step-8 acceptance either way: the certificate carried over to
+//! it, with the eigenvalues of `A - S X` computed for the diagnostics (or, with
+//! `Options::closed_loop_eigenvalues = false`, the certified bound on their real parts
+//! reported instead), else the eigenvalue test.
 //!
 //! # Accuracy
 //! The Schur form is backward stable; the eigenvector basis loses accuracy in proportion to the
@@ -282,16 +284,19 @@ fn finish<T: Real, const N: usize>(
     if !(res <= opts.residual_tol) {
         return Err(RiccatiError::ResidualTooLarge);
     }
-    // Hurwitz test of the returned X: the cold start's Lyapunov certificate of the first
-    // Newton step, carried over to the final X (`Certificate::covers`), with the Hamiltonian's
-    // stable eigenvalues as the closed-loop ones; otherwise the eigenvalues of A - S X.
-    let certified = cert.as_ref().is_some_and(|c| c.covers(&bal.s, &xb));
-    let (max_re, stable_eigenvalues) = match hamiltonian_eig {
-        Some(e) if certified => {
+    // Hurwitz test of the returned X: the Lyapunov certificate of the first Newton step,
+    // carried over to the final X (`Certificate::max_re_bound`), with the Hamiltonian's stable
+    // eigenvalues as the closed-loop ones (cold) or, if asked, only the certified bound
+    // (warm); otherwise the eigenvalues of A - S X.
+    let ac = bal.a - bal.s * xb;
+    let bound = cert.as_ref().and_then(|c| c.max_re_bound(&ac));
+    let (max_re, stable_eigenvalues) = match (hamiltonian_eig, bound) {
+        (Some(e), Some(_)) => {
             let max_re = e.iter().fold(-T::MAX, |m, v| if v.re > m { v.re } else { m });
             (max_re, e)
         }
-        _ => closed_loop_eigenvalues(&(bal.a - bal.s * xb), opts)?,
+        (None, Some(b)) if !opts.closed_loop_eigenvalues => (b, [Complex::new(T::NAN, T::NAN); N]),
+        _ => closed_loop_eigenvalues(&ac, opts)?,
     };
     if !(max_re < T::zero()) {
         return Err(RiccatiError::NotStabilizing);

@@ -11,7 +11,7 @@
 //! The warm start's Hurwitz test of `A - S X0` is a Lyapunov certificate
 //! ([`hurwitz_certificate`]) that reuses the first Newton step's factorisation; the cold start
 //! computes the same certificate opportunistically and carries it over to the final `X`
-//! ([`Certificate::covers`]).
+//! ([`Certificate::max_re_bound`]).
 
 use crate::scalar::Real;
 use nalgebra::SMatrix;
@@ -87,143 +87,6 @@ fn packed(i: usize, j: usize, n: usize) -> usize {
     // Upper triangle, row by row: row i starts at i*n - i*(i-1)/2.
     let (i, j) = if i <= j { (i, j) } else { (j, i) };
     i * n - (i * i.saturating_sub(1)) / 2 + (j - i)
-}
-
-/// Solves `Ac^T Y + Y Ac = C` for symmetric `Y` (`C` symmetric). `None` if singular.
-pub(crate) fn lyapunov<T: Real, const N: usize>(
-    ac: &SMatrix<T, N, N>,
-    c: &SMatrix<T, N, N>,
-) -> Option<SMatrix<T, N, N>> {
-    lyapunov_multi::<T, N, 1>(ac, [c]).map(|[y]| y)
-}
-
-/// Solves `Ac^T Y_r + Y_r Ac = C_r` for `R` symmetric right-hand sides with one factorisation.
-/// `None` if the operator is singular or a solution is not finite.
-pub(crate) fn lyapunov_multi<T: Real, const N: usize, const R: usize>(
-    ac: &SMatrix<T, N, N>,
-    c: [&SMatrix<T, N, N>; R],
-) -> Option<[SMatrix<T, N, N>; R]> {
-    // The packed system has exactly `N(N+1)/2` unknowns: one monomorphised size per `N`, so
-    // that every loop bound below is a compile-time constant.
-    match N {
-        1 => lyap_m::<T, N, 1, R>(ac, c),
-        2 => lyap_m::<T, N, 3, R>(ac, c),
-        3 => lyap_m::<T, N, 6, R>(ac, c),
-        4 => lyap_m::<T, N, 10, R>(ac, c),
-        5 => lyap_m::<T, N, 15, R>(ac, c),
-        6 => lyap_m::<T, N, 21, R>(ac, c),
-        7 => lyap_m::<T, N, 28, R>(ac, c),
-        _ => lyap_m::<T, N, 36, R>(ac, c),
-    }
-}
-
-#[inline]
-fn lyap_m<T: Real, const N: usize, const MM: usize, const R: usize>(
-    ac: &SMatrix<T, N, N>,
-    c: [&SMatrix<T, N, N>; R],
-) -> Option<[SMatrix<T, N, N>; R]> {
-    if N * (N + 1) / 2 != MM {
-        return None;
-    }
-    let zero = T::zero();
-    let mut idx = [[0usize; N]; N];
-    for (i, r) in idx.iter_mut().enumerate() {
-        for (j, v) in r.iter_mut().enumerate() {
-            *v = packed(i, j, N).min(MM - 1);
-        }
-    }
-    let mut a = [[zero; MM]; MM];
-    let mut b = [[zero; R]; MM];
-    let mut row = 0usize;
-    for i in 0..N {
-        for j in i..N {
-            // Row `packed(i, j)`: the (i, j) entry of `Ac^T Y + Y Ac`.
-            for (br, cr) in b[row].iter_mut().zip(c.iter()) {
-                *br = cr[(i, j)];
-            }
-            let ar = &mut a[row];
-            for k in 0..N {
-                ar[idx[k][j]] += ac[(k, i)];
-                ar[idx[i][k]] += ac[(k, j)];
-            }
-            row += 1;
-        }
-    }
-    let mut amax = zero;
-    for row in a.iter() {
-        for v in row.iter() {
-            let v = v.abs();
-            amax = if v > amax { v } else { amax };
-        }
-    }
-    if !(amax.finite() && amax > zero) {
-        return None;
-    }
-    let tiny = amax * T::EPSILON;
-    for col in 0..MM {
-        let mut p = col;
-        let mut pv = a[col][col].abs();
-        for (r, row) in a.iter().enumerate().skip(col + 1) {
-            let v = row[col].abs();
-            if v > pv {
-                pv = v;
-                p = r;
-            }
-        }
-        if !(pv > tiny) {
-            return None;
-        }
-        if p != col {
-            a.swap(p, col);
-            b.swap(p, col);
-        }
-        let (top, rest) = a.split_at_mut(col + 1);
-        let prow = &top[col];
-        let inv = T::one() / prow[col];
-        let (btop, brest) = b.split_at_mut(col + 1);
-        let bc = btop[col];
-        for (row, bv) in rest.iter_mut().zip(brest.iter_mut()) {
-            let f = row[col] * inv;
-            if f != zero {
-                // Whole-row update (constant length, vectorised): the entries left of `col`
-                // are never read again, so updating them too changes nothing that matters.
-                for (x, &pvv) in row.iter_mut().zip(prow.iter()) {
-                    *x -= f * pvv;
-                }
-                for (x, &bcv) in bv.iter_mut().zip(bc.iter()) {
-                    *x -= f * bcv;
-                }
-            }
-        }
-    }
-    for col in (0..MM).rev() {
-        let mut v = b[col];
-        for cc in col + 1..MM {
-            let f = a[col][cc];
-            for (x, &bv) in v.iter_mut().zip(b[cc].iter()) {
-                *x -= f * bv;
-            }
-        }
-        let inv = T::one() / a[col][col];
-        for x in v.iter_mut() {
-            *x *= inv;
-        }
-        b[col] = v;
-    }
-    let mut out = [SMatrix::<T, N, N>::zeros(); R];
-    for (r, y) in out.iter_mut().enumerate() {
-        for i in 0..N {
-            for j in i..N {
-                let v = b[packed(i, j, N)][r];
-                y[(i, j)] = v;
-                y[(j, i)] = v;
-            }
-        }
-        if !y.iter().all(|v| v.finite()) {
-            return None;
-        }
-    }
-    Some(out)
 }
 
 /// The LU factorisation with partial pivoting of the symmetric-vectorised Lyapunov operator
@@ -435,30 +298,48 @@ fn unpack<T: Real, const N: usize, const MM: usize, const R: usize>(
 /// The Hurwitz certificate of `Ac` failed (the warm start is not known to be stabilising).
 pub(crate) struct NotCertified;
 
-/// A proof that `A - S X0` is Hurwitz: `P` solves `(A - S X0)^T P + P (A - S X0) = -I` and
-/// passed [`hurwitz_certificate`] (so `Ac^T P + P Ac = -(I - E)` with `||E||_2 <= 1/2` and
-/// `P > 0`).
+/// A Lyapunov matrix: `P > 0` (proven) solving `(A - S X0)^T P + P (A - S X0) = -I` well
+/// enough for [`hurwitz_certificate`]. Used again for the `A - S X` of a nearby `X`.
 pub(crate) struct Certificate<T, const N: usize> {
     pub p: SMatrix<T, N, N>,
-    pub x0: SMatrix<T, N, N>,
 }
 
 impl<T: Real, const N: usize> Certificate<T, N> {
-    /// `true` if the certificate extends to `A - S X`: with `F = S (X - X0)`,
-    /// `(Ac0 - F)^T P + P (Ac0 - F) = -(I - E + F^T P + P F)` and
-    /// `||F^T P + P F||_2 <= 2 ||P||_F ||F||_F`, so `2 ||P||_F ||F||_F <= 1/4` (the computed
-    /// norms carry relative errors of a few `N eps`, far inside the factor 2 left to the
-    /// bound `1/2`) keeps the bracket positive definite and `A - S X` Hurwitz (Lyapunov).
-    pub fn covers(&self, s: &SMatrix<T, N, N>, x: &SMatrix<T, N, N>) -> bool {
-        let f = s * (x - self.x0);
+    /// `Some(b)` if `P` also proves `ac` Hurwitz, with `b < 0` an upper bound on the real
+    /// parts of its eigenvalues.
+    ///
+    /// `Ac^T P + P Ac = -(I - E)`; when `||E||_F` plus its rounding bound, `e`, is at most 1/2
+    /// ([`lyapunov_defect`]), every eigenpair `Ac v = l v` has
+    /// `2 Re(l) v* P v = -v* (I - E) v <= -(1 - e) |v|^2`, so
+    /// `Re l <= -(1 - e) / (2 ||P||_2) <= -(1 - e) / (2 ||P||_F)` (Lyapunov). The bound
+    /// returned is shrunk by `1 - 16 N eps` for the rounding of the norms (relative errors of
+    /// a few `N eps`).
+    pub fn max_re_bound(&self, ac: &SMatrix<T, N, N>) -> Option<T> {
+        let e = lyapunov_defect(ac, &self.p)?;
         let two = T::one() + T::one();
-        let quarter = T::one() / (two * two);
-        let bound = two * self.p.norm() * f.norm();
-        bound.finite() && bound <= quarter
+        let shrink = T::one() - T::of_f64(16.0 * N as f64) * T::EPSILON;
+        let b = -(T::one() - e) / (two * self.p.norm()) * shrink;
+        if b.finite() && b < T::zero() { Some(b) } else { None }
     }
 }
 
-/// `true` if `p`, a computed solution of `Ac^T P + P Ac = -I`, proves that `Ac` is Hurwitz.
+/// `||E||_F` for `E = Ac^T P + P Ac + I` plus a bound on its rounding error,
+/// `2(N+2) eps ||Ac||_F ||P||_F`, if that is at most 1/2 (then `I - E > 0`).
+fn lyapunov_defect<T: Real, const N: usize>(
+    ac: &SMatrix<T, N, N>,
+    p: &SMatrix<T, N, N>,
+) -> Option<T> {
+    let m = ac.tr_mul(p);
+    let e = m + m.transpose() + SMatrix::<T, N, N>::identity();
+    let nf = T::of_f64(N as f64);
+    let two = T::one() + T::one();
+    let round = two * (nf + two) * T::EPSILON * ac.norm() * p.norm();
+    let e_bound = e.norm() + round;
+    if e_bound <= T::one() / two { Some(e_bound) } else { None }
+}
+
+/// `Some(e_bound)` if `p`, a computed solution of `Ac^T P + P Ac = -I`, proves that `Ac` is
+/// Hurwitz (`e_bound`: `||E||_F` plus its rounding bound, see below).
 ///
 /// Lyapunov's theorem: if `P > 0` and `Ac^T P + P Ac = -C` with `C > 0`, then for every
 /// eigenpair `Ac v = l v`, `2 Re(l) v* P v = -v* C v < 0`, so `Re l < 0`. With the computed
@@ -472,24 +353,18 @@ impl<T: Real, const N: usize> Certificate<T, N> {
 pub(crate) fn hurwitz_certificate<T: Real, const N: usize>(
     ac: &SMatrix<T, N, N>,
     p: &SMatrix<T, N, N>,
-) -> bool {
-    let m = ac.tr_mul(p);
-    let e = m + m.transpose() + SMatrix::<T, N, N>::identity();
-    let nf = T::of_f64(N as f64);
-    let two = T::one() + T::one();
-    let half = T::one() / two;
-    let round = two * (nf + two) * T::EPSILON * ac.norm() * p.norm();
-    if !(e.norm() + round <= half) {
-        return false;
-    }
+) -> Option<T> {
+    let e_bound = lyapunov_defect(ac, p)?;
     let mut dmax = T::zero();
     for i in 0..N {
         if p[(i, i)] > dmax {
             dmax = p[(i, i)];
         }
     }
+    let nf = T::of_f64(N as f64);
+    let two = T::one() + T::one();
     let delta = two * nf * (nf + T::one()) * T::EPSILON * dmax;
-    cholesky_pd(p, delta)
+    if cholesky_pd(p, delta) { Some(e_bound) } else { None }
 }
 
 /// `true` if the Cholesky factorisation of `P - delta I` (symmetric `P`) runs with positive
@@ -523,24 +398,19 @@ pub(crate) fn cholesky_pd<T: Real, const N: usize>(p: &SMatrix<T, N, N>, delta: 
 /// singular Lyapunov equation, or a correction `||D||_F <= tol ||X||_F`. Returns the number of
 /// kept steps.
 ///
-/// Without `certify` (the cold start), a step after a kept correction `D_prev` with
-/// `||D_prev||_F <= sqrt(eps) ||X||_F` first tries
-/// the previous step's factorisation of the Lyapunov operator (a simplified-Newton or chord
-/// step, one forward and back substitution instead of a new `N(N+1)/2`-square LU). A chord
-/// step converges linearly with a factor of about `||D|| / ||D_prev||`, so it leaves an error
-/// of about `||D||^2 / ||D_prev||`; it is taken only if that is at most `tol ||X||_F` (then it
-/// reaches the same round-off floor as the Newton step) and otherwise discarded for a full
-/// Newton step. The guard applies to either.
+/// A step after a kept correction `D_prev` with `||D_prev||_F <= sqrt(eps) ||X||_F` first
+/// tries the previous step's factorisation of the Lyapunov operator (a simplified-Newton or
+/// chord step, one forward and back substitution instead of a new `N(N+1)/2`-square LU). A
+/// chord step converges linearly with a factor of about `||D|| / ||D_prev||`, so it leaves an
+/// error of about `||D||^2 / ||D_prev||`; it is taken only if that is at most `tol ||X||_F`
+/// (then it reaches the same round-off floor as the Newton step) and otherwise discarded for a
+/// full Newton step. The guard applies to either.
 ///
-/// Also without `certify`, the first Newton step's factorisation solves `Ac^T P + P Ac = -I`
-/// as a second right-hand side, and if [`hurwitz_certificate`] accepts `(Ac, P)`, `cert` is
-/// set: [`Certificate::covers`] then proves the final closed loop Hurwitz without an
-/// eigenvalue computation.
-///
-/// With `certify`, `A - S X` (the initial `x`) must first pass [`hurwitz_certificate`]: its
-/// Lyapunov equation with right-hand side `-I` is solved together with the first Newton
-/// correction (same operator, one factorisation), and [`NotCertified`] is returned if the
-/// certificate fails.
+/// The first factorisation also solves `Ac^T P + P Ac = -I` (`Ac = A - S X` of the initial
+/// `x`) as a second right-hand side; if [`hurwitz_certificate`] accepts `(Ac, P)`, `cert` is
+/// set, and [`Certificate::max_re_bound`] then proves the final closed loop Hurwitz without
+/// an eigenvalue computation. With `certify` (the warm start) the certificate is required:
+/// [`NotCertified`] is returned if it fails (it is computed on its own if no step ran).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn refine<T: Real, const N: usize>(
     a: &SMatrix<T, N, N>,
@@ -553,90 +423,21 @@ pub(crate) fn refine<T: Real, const N: usize>(
     certify: bool,
     cert: &mut Option<Certificate<T, N>>,
 ) -> Result<u8, NotCertified> {
-    if certify {
-        return refine_certified(a, s, q, x, res, steps, tol);
-    }
     // The packed Lyapunov system has exactly `N(N+1)/2` unknowns: one monomorphised size per
     // `N`, so that every loop bound of its factorisation is a compile-time constant.
     match N {
-        1 => refine_m::<T, N, 1>(a, s, q, x, res, steps, tol, cert),
-        2 => refine_m::<T, N, 3>(a, s, q, x, res, steps, tol, cert),
-        3 => refine_m::<T, N, 6>(a, s, q, x, res, steps, tol, cert),
-        4 => refine_m::<T, N, 10>(a, s, q, x, res, steps, tol, cert),
-        5 => refine_m::<T, N, 15>(a, s, q, x, res, steps, tol, cert),
-        6 => refine_m::<T, N, 21>(a, s, q, x, res, steps, tol, cert),
-        7 => refine_m::<T, N, 28>(a, s, q, x, res, steps, tol, cert),
-        _ => refine_m::<T, N, 36>(a, s, q, x, res, steps, tol, cert),
+        1 => refine_m::<T, N, 1>(a, s, q, x, res, steps, tol, certify, cert),
+        2 => refine_m::<T, N, 3>(a, s, q, x, res, steps, tol, certify, cert),
+        3 => refine_m::<T, N, 6>(a, s, q, x, res, steps, tol, certify, cert),
+        4 => refine_m::<T, N, 10>(a, s, q, x, res, steps, tol, certify, cert),
+        5 => refine_m::<T, N, 15>(a, s, q, x, res, steps, tol, certify, cert),
+        6 => refine_m::<T, N, 21>(a, s, q, x, res, steps, tol, certify, cert),
+        7 => refine_m::<T, N, 28>(a, s, q, x, res, steps, tol, certify, cert),
+        _ => refine_m::<T, N, 36>(a, s, q, x, res, steps, tol, certify, cert),
     }
 }
 
-/// The warm-start path of [`refine`] (`certify`): plain Newton steps, each with its own
-/// factorisation, the first one shared with the certificate.
-fn refine_certified<T: Real, const N: usize>(
-    a: &SMatrix<T, N, N>,
-    s: &SMatrix<T, N, N>,
-    q: &SMatrix<T, N, N>,
-    x: &mut SMatrix<T, N, N>,
-    res: &mut Residual<T, N>,
-    steps: u8,
-    tol: T,
-) -> Result<u8, NotCertified> {
-    let certify = true;
-    let mut kept = 0u8;
-    let mut pending = certify;
-    for _ in 0..steps {
-        if res.rel == T::zero() && !pending {
-            break;
-        }
-        let ac = a - s * *x;
-        let d = if pending {
-            let neg_eye = -SMatrix::<T, N, N>::identity();
-            let Some([d, p]) = lyapunov_multi::<T, N, 2>(&ac, [&(-res.r), &neg_eye]) else {
-                return Err(NotCertified);
-            };
-            if !hurwitz_certificate(&ac, &p) {
-                return Err(NotCertified);
-            }
-            pending = false;
-            if res.rel == T::zero() {
-                break;
-            }
-            d
-        } else {
-            let Some(d) = lyapunov(&ac, &(-res.r)) else {
-                break;
-            };
-            d
-        };
-        let xn = sym(&(*x + d));
-        if !xn.iter().all(|v| v.finite()) {
-            break;
-        }
-        let rn = residual(a, s, q, &xn);
-        if !(rn.rel < res.rel) {
-            break;
-        }
-        *x = xn;
-        *res = rn;
-        kept += 1;
-        if d.norm() <= tol * x.norm() {
-            break;
-        }
-    }
-    if pending {
-        // `steps == 0`: certify on its own.
-        let ac = a - s * *x;
-        let neg_eye = -SMatrix::<T, N, N>::identity();
-        match lyapunov(&ac, &neg_eye) {
-            Some(p) if hurwitz_certificate(&ac, &p) => {}
-            _ => return Err(NotCertified),
-        }
-    }
-    Ok(kept)
-}
-
-/// The cold-start path of [`refine`]: Newton and chord steps on one `MM = N(N+1)/2` LU
-/// buffer, with the opportunistic certificate of the first factorisation.
+/// [`refine`] on one `MM = N(N+1)/2` LU buffer.
 #[allow(clippy::too_many_arguments)]
 fn refine_m<T: Real, const N: usize, const MM: usize>(
     a: &SMatrix<T, N, N>,
@@ -646,6 +447,7 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
     res: &mut Residual<T, N>,
     steps: u8,
     tol: T,
+    certify: bool,
     cert: &mut Option<Certificate<T, N>>,
 ) -> Result<u8, NotCertified> {
     let mut kept = 0u8;
@@ -674,24 +476,24 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
         let d = if let Some(d) = chord_d {
             d
         } else {
+            // Every factorisation takes the certificate's right-hand side too: one
+            // monomorphised factorisation (flash on the drive), at the cost of one extra
+            // substitution after the first step.
             let ac = a - s * *x;
+            let solved = lu.factor_solve::<N, 2>(&ac, [&rhs, &neg_eye]);
             if first {
                 first = false;
-                let Some([d, p]) = lu.factor_solve::<N, 2>(&ac, [&rhs, &neg_eye]) else {
-                    break;
-                };
-                if hurwitz_certificate(&ac, &p) {
-                    *cert = Some(Certificate { p, x0: *x });
+                *cert = solved
+                    .as_ref()
+                    .and_then(|[_, p]| hurwitz_certificate(&ac, p).map(|_| Certificate { p: *p }));
+                if certify && cert.is_none() {
+                    return Err(NotCertified);
                 }
-                d
-            } else {
-                // The same two right-hand sides as the first step: one monomorphised
-                // factorisation (flash on the drive), at the cost of one extra substitution.
-                let Some([d, _]) = lu.factor_solve::<N, 2>(&ac, [&rhs, &neg_eye]) else {
-                    break;
-                };
-                d
             }
+            let Some([d, _]) = solved else {
+                break;
+            };
+            d
         };
         let xn = sym(&(*x + d));
         if !xn.iter().all(|v| v.finite()) {
@@ -710,6 +512,17 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
         }
         chord = dn <= chord_tol * xnrm;
         dprev = dn;
+    }
+    if certify && first {
+        // No factorisation ran (`steps == 0`, or an exact `X0`): certify on its own.
+        let ac = a - s * *x;
+        let zero = SMatrix::<T, N, N>::zeros();
+        *cert = lu
+            .factor_solve::<N, 2>(&ac, [&zero, &neg_eye])
+            .and_then(|[_, p]| hurwitz_certificate(&ac, &p).map(|_| Certificate { p }));
+        if cert.is_none() {
+            return Err(NotCertified);
+        }
     }
     Ok(kept)
 }
@@ -777,12 +590,31 @@ mod tests {
     use super::*;
     use crate::riccati::schur::eigenvalues;
 
-    fn certified<const N: usize>(ac: &SMatrix<f64, N, N>) -> bool {
+    fn solve_p<const N: usize, const MM: usize>(
+        ac: &SMatrix<f64, N, N>,
+    ) -> Option<SMatrix<f64, N, N>> {
         let neg_eye = -SMatrix::<f64, N, N>::identity();
-        match lyapunov(ac, &neg_eye) {
-            Some(p) => hurwitz_certificate(ac, &p),
-            None => false,
+        LyapLu::<f64, MM>::new().factor_solve::<N, 1>(ac, [&neg_eye]).map(|[p]| p)
+    }
+
+    /// `P` of `Ac^T P + P Ac = -I` (N = 1, 2 or 4).
+    fn lyap_p<const N: usize>(ac: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+        match N {
+            1 => solve_p::<N, 1>(ac),
+            2 => solve_p::<N, 3>(ac),
+            _ => solve_p::<N, 10>(ac),
         }
+    }
+
+    /// The certificate of `ac` with `X0 = 0`, if it passes.
+    fn certificate<const N: usize>(ac: &SMatrix<f64, N, N>) -> Option<Certificate<f64, N>> {
+        let p = lyap_p(ac)?;
+        hurwitz_certificate(ac, &p)?;
+        Some(Certificate { p })
+    }
+
+    fn certified<const N: usize>(ac: &SMatrix<f64, N, N>) -> bool {
+        certificate(ac).is_some()
     }
 
     fn max_re<const N: usize>(ac: &SMatrix<f64, N, N>) -> f64 {
@@ -824,14 +656,17 @@ mod tests {
         let s = SMatrix::<f64, 2, 2>::identity();
         let x0 = SMatrix::<f64, 2, 2>::new(0.5, 0.1, 0.1, 0.3);
         let ac = a - s * x0;
-        let p = lyapunov(&ac, &-SMatrix::<f64, 2, 2>::identity()).unwrap();
-        assert!(hurwitz_certificate(&ac, &p));
-        let cert = Certificate { p, x0 };
-        assert!(cert.covers(&s, &x0));
-        assert!(cert.covers(&s, &(x0 * (1.0 + 1e-6))));
+        let p = lyap_p(&ac).unwrap();
+        assert!(hurwitz_certificate(&ac, &p).is_some());
+        let cert = Certificate { p };
+        let b0 = cert.max_re_bound(&ac).unwrap();
+        assert!(max_re(&ac) <= b0 && b0 < 0.0, "{} {b0}", max_re(&ac));
+        let ac1 = a - s * (x0 * (1.0 + 1e-3));
+        let b1 = cert.max_re_bound(&ac1).unwrap();
+        assert!(max_re(&ac1) <= b1 && b1 < 0.0);
         // X = -3 I makes A - S X = A + 3 I unstable: never covered.
-        assert!(!cert.covers(&s, &(-SMatrix::<f64, 2, 2>::identity() * 3.0)));
-        assert!(!cert.covers(&s, &SMatrix::<f64, 2, 2>::from_element(f64::NAN)));
+        assert!(cert.max_re_bound(&(a + SMatrix::<f64, 2, 2>::identity() * 3.0)).is_none());
+        assert!(cert.max_re_bound(&SMatrix::<f64, 2, 2>::from_element(f64::NAN)).is_none());
     }
 
     #[test]
@@ -881,10 +716,14 @@ mod tests {
                 scale * (rnd() + if i == j { shift } else { 0.0 })
             });
             let mr = max_re(&m);
-            let c = certified(&m);
+            let cert = certificate(&m);
+            let c = cert.is_some();
             assert!(!c || mr < 0.0, "certified a non-Hurwitz matrix: {m} {mr}");
-            if c {
+            if let Some(cert) = cert {
                 yes += 1;
+                // The bound on the real parts holds (X = X0 = 0, any S).
+                let b = cert.max_re_bound(&m).unwrap();
+                assert!(mr <= b && b < 0.0, "bound {b} below max Re {mr}: {m}");
             }
             if mr < -1e-3 * m.norm() {
                 stable_margin += 1;

@@ -18,6 +18,7 @@ use nalgebra::{Complex, SMatrix};
 /// | `residual_tol` | `sqrt(eps)` (1.5e-8 / 3.5e-4) | largest accepted relative residual (see [`Diagnostics::residual`]) |
 /// | `refine_tol` | `100 eps` | Newton stops when `||dX||_F <= tol ||X||_F` |
 /// | `max_schur_iterations` | 480 | total budget of QR sweeps per Schur decomposition (30 per eigenvalue at 2N = 16) |
+/// | `closed_loop_eigenvalues` | true | compute the eigenvalues of `A - S X` even when a Lyapunov certificate already proves it Hurwitz (warm start; see [`Diagnostics::stable_eigenvalues`]) |
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Options<T> {
     /// Maximum number of guarded Newton-Kleinman refinement steps (a step is kept only if it
@@ -37,6 +38,12 @@ pub struct Options<T> {
     pub refine_tol: T,
     /// Budget of Francis QR sweeps per Schur decomposition.
     pub max_schur_iterations: u16,
+    /// With `false`, a warm start ([`refine_care`](super::refine_care)) whose closed loop is
+    /// proven Hurwitz by the Lyapunov certificate skips the eigenvalue computation of
+    /// `A - S X` (about a quarter of its cost at `N = 4`): the diagnostics then carry the
+    /// certified upper bound on the real parts instead (see [`Diagnostics`]). A cold solve
+    /// has the Hamiltonian's eigenvalues and is not affected.
+    pub closed_loop_eigenvalues: bool,
 }
 
 impl<T: Real> Default for Options<T> {
@@ -49,6 +56,7 @@ impl<T: Real> Default for Options<T> {
             residual_tol: T::EPSILON.sqrt(),
             refine_tol: T::EPSILON * c(100.0),
             max_schur_iterations: 480,
+            closed_loop_eigenvalues: true,
         }
     }
 }
@@ -75,7 +83,10 @@ pub struct Diagnostics<T, const N: usize> {
     /// Smallest eigenvalue of `X`.
     pub min_eig_x: T,
     /// Largest real part of the eigenvalues of `A - S X` (< 0: the closed loop is stable), taken
-    /// from [`Self::stable_eigenvalues`].
+    /// from [`Self::stable_eigenvalues`]; for a warm start with
+    /// `Options::closed_loop_eigenvalues = false` whose Lyapunov certificate holds, an upper
+    /// bound on it instead, `-(1 - e) / (2 ||P||_F)` (`P` of the certificate and `e >= ||E||_F`
+    /// for `E = (A - S X)^T P + P (A - S X) + I`, see the module documentation), also `< 0`.
     pub max_re_closed_loop: T,
     /// Reciprocal 1-norm condition number of `X1` (columns of the basis normalised to unit
     /// length). `refine_care` without fallback has no `X1` and reports 1.
@@ -84,8 +95,8 @@ pub struct Diagnostics<T, const N: usize> {
     pub refinement_steps: u8,
     /// The `N` stable eigenvalues: those of the Hamiltonian for a cold solve whose Hurwitz test
     /// was the Lyapunov certificate, otherwise (and for a warm start) those of `A - S X` (equal
-    /// in exact arithmetic). Complex pairs are adjacent,
-    /// positive imaginary part first.
+    /// in exact arithmetic). Complex pairs are adjacent, positive imaginary part first. NaN
+    /// when not computed (warm start with `Options::closed_loop_eigenvalues = false`).
     pub stable_eigenvalues: [Complex<T>; N],
 }
 
