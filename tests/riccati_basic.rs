@@ -135,3 +135,38 @@ fn warm_start_from_non_stabilising_x0_falls_back() {
     let w = refine_care(&a, &s, &q, &SMatrix::zeros(), &o).unwrap();
     assert!(rel_err(&w.x, &cold.x) < 1e-12);
 }
+
+/// Without the closed-loop eigenvalues (the controller's warm tick), a warm start reports the
+/// Lyapunov certificate's bound instead: NaN eigenvalues, and a `max_re_closed_loop` that is
+/// negative and at least the true largest real part; `X` is the same as with them.
+#[test]
+fn warm_start_without_eigenvalues_reports_a_certified_bound() {
+    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+    let scaling = StateScaling::<f64, 4>::imm_default();
+    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let with = Options { max_refinement_steps: 1, ..Options::default() };
+    let without = Options { closed_loop_eigenvalues: false, ..with };
+    let mut x_prev = None;
+    // Consecutive operating points along a stroke, as consecutive control ticks see them.
+    // (Steps of 0.5 % of the range; an operating point far from X0's needs the cold fallback.)
+    for k in 0..40 {
+        let t = f64::from(k) / 200.0;
+        let x = SVector::from([20.0 + 40.0 * t, 1e6 + 3e6 * t, 0.01 + 0.1 * t, 0.05 + 0.1 * t]);
+        let lin = scaling.scale_linearization(&plant.jacobian(&x));
+        let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+        let Some(x0) = x_prev else {
+            x_prev = Some(solve_care(&lin.a, &s, &q, &with).unwrap().x);
+            continue;
+        };
+        let a = refine_care(&lin.a, &s, &q, &x0, &with).unwrap();
+        let b = refine_care(&lin.a, &s, &q, &x0, &without).unwrap();
+        assert_eq!(a.x, b.x);
+        // A warm start, not the cold fallback (which would report an rcond below 1).
+        assert_eq!(b.diagnostics.rcond_x1, 1.0);
+        assert!(b.diagnostics.stable_eigenvalues.iter().all(|z| z.re.is_nan() && z.im.is_nan()));
+        let (bound, true_max) =
+            (b.diagnostics.max_re_closed_loop, a.diagnostics.max_re_closed_loop);
+        assert!(true_max < 0.0 && true_max <= bound && bound < 0.0, "{k}: {true_max} {bound}");
+        x_prev = Some(b.x);
+    }
+}

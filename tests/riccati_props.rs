@@ -7,31 +7,47 @@ use imm_control::core::riccati::{
 use nalgebra::SMatrix;
 use proptest::prelude::*;
 
+/// The solver accepts a relative residual up to `sqrt(eps)` (1.5e-8 in f64, 3.5e-4 in f32), on
+/// its own evaluation; this independent one differs from it by up to about 25 % on the
+/// ill-conditioned random problems (measured: 1.38e-8 here vs 1.13e-8 reported), hence twice
+/// the acceptance bound. (1e-8, below the bound, failed about once in 5000 cases.)
+const RESIDUAL_F64: f64 = 2.0 * 1.4901161193847656e-8;
+/// f32 problems verified in f64: twice the f32 acceptance bound `sqrt(eps32)`.
+const RESIDUAL_F32: f64 = 2.0 * 3.4526698300124393e-4;
+
+/// Accuracy of nalgebra's eigenvalues relative to `||A - S X||_F` (backward stable QR: about
+/// `eps` times the eigenvalue condition number; the random problems here stay below 1e4).
+const EIGENVALUE_SLACK: f64 = 1e-10;
+
 /// Independent verification of a returned X (in f64): residual and closed-loop stability.
+/// Returns the largest real part of the eigenvalues of `A - S X`.
 fn verify<const N: usize>(
     a: &SMatrix<f64, N, N>,
     s: &SMatrix<f64, N, N>,
     q: &SMatrix<f64, N, N>,
     x: &SMatrix<f64, N, N>,
     tol: f64,
-) {
+) -> f64 {
     let r = a.transpose() * x + x * a - x * s * x + q;
     let den = q.norm() + 2.0 * (a.transpose() * x).norm() + (x * s * x).norm();
     assert!(r.norm() <= tol * den.max(f64::MIN_POSITIVE), "residual {}", r.norm() / den);
     assert!((x - x.transpose()).norm() <= 1e-12 * x.norm());
-    // nalgebra's eigenvalues need a concrete size: pad A - S X to 8 x 8 with -I.
+    // nalgebra's eigenvalues need a concrete size: pad A - S X to 8 x 8 with -c I, c beyond
+    // its spectral radius (so the padding never holds the largest real part).
     let ac = a - s * x;
+    let pad_ev = -10.0 * (1.0 + ac.norm());
     let pad = SMatrix::<f64, 8, 8>::from_fn(|i, j| {
         if i < N && j < N {
             ac[(i, j)]
         } else if i == j {
-            -1.0
+            pad_ev
         } else {
             0.0
         }
     });
     let ev = pad.complex_eigenvalues();
     assert!(ev.iter().all(|e| e.re < 0.0), "closed loop not Hurwitz: {ev:?}");
+    ev.iter().fold(f64::MIN, |m, e| m.max(e.re))
 }
 
 fn mat<const N: usize>(v: &[f64]) -> SMatrix<f64, N, N> {
@@ -47,22 +63,32 @@ fn check<const N: usize, const M: usize>(av: &[f64], bv: &[f64], cv: &[f64], rho
     // LQR form.
     let s = lqr_quadratic(&b, &SMatrix::<f64, M, M>::identity()).unwrap();
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
-        verify(&a, &s, &q, &sol.x, 1e-8);
+        verify(&a, &s, &q, &sol.x, RESIDUAL_F64);
         assert!(sol.diagnostics.max_re_closed_loop < 0.0);
         // Warm start from a perturbed solution.
         if let Ok(w) = refine_care(&a, &s, &q, &(sol.x * 1.01), &o) {
-            verify(&a, &s, &q, &w.x, 1e-8);
+            verify(&a, &s, &q, &w.x, RESIDUAL_F64);
+        }
+        // The same without the closed-loop eigenvalues: the certified bound (or, after a cold
+        // fallback, the eigenvalue itself) is at least the largest real part, up to the
+        // accuracy of the independent eigenvalues.
+        let lean = Options { closed_loop_eigenvalues: false, ..o };
+        if let Ok(w) = refine_care(&a, &s, &q, &(sol.x * 1.01), &lean) {
+            let max_re = verify(&a, &s, &q, &w.x, RESIDUAL_F64);
+            let bound = w.diagnostics.max_re_closed_loop;
+            let slack = EIGENVALUE_SLACK * (a - s * w.x).norm();
+            assert!(bound < 0.0 && max_re <= bound + slack, "max Re {max_re} > bound {bound}");
         }
     }
     // Indefinite (H-infinity) form.
     let s = hinf_quadratic(&b, 1.0, rho, &SMatrix::<f64, N, N>::identity()).unwrap();
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
-        verify(&a, &s, &q, &sol.x, 1e-8);
+        verify(&a, &s, &q, &sol.x, RESIDUAL_F64);
     }
     // f32: verified in f64 with the f32 tolerance.
     let (a32, s32, q32) = (a.cast::<f32>(), s.cast::<f32>(), q.cast::<f32>());
     if let Ok(sol) = solve_care(&a32, &s32, &q32, &Options::default()) {
-        verify(&a32.cast(), &s32.cast(), &q32.cast(), &sol.x.cast(), 1e-3);
+        verify(&a32.cast(), &s32.cast(), &q32.cast(), &sol.x.cast(), RESIDUAL_F32);
     }
 }
 
