@@ -6,13 +6,16 @@
 //! neighbouring operating point with the options of the controller's warm policy: one Newton
 //! step, the closed loop proven Hurwitz by the Lyapunov certificate without computing its
 //! eigenvalues), `riccati/n4_f64_warm_default` (the same with default options: up to two
-//! Newton steps and the closed-loop eigenvalues), `riccati/min_rho_n4` (bisection to rtol
+//! Newton steps and the closed-loop eigenvalues), `riccati/n4_f64_warm_chord` (the same
+//! problems by a `Refiner`, which keeps its factorisation between calls: chord steps),
+//! `riccati/min_rho_n4` (bisection to rtol
 //! 1e-3) — all on the scaled IMM design of model.md section 6 except n8 (a random
 //! stabilisable LQR problem).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imm_control::core::riccati::{
-    Options, hinf_quadratic, lqr_quadratic, min_rho, refine_care, solve_care,
+    Options, RefineKind, Refiner, hinf_quadratic, lqr_quadratic, lyapunov_unknowns, min_rho,
+    refine_care, solve_care,
 };
 use imm_control::core::{ImmParams, ImmServo, StateScaling};
 use nalgebra::{SMatrix, SVector};
@@ -73,6 +76,20 @@ fn bench(c: &mut Criterion) {
             refine_care(black_box(&a2), black_box(&s), black_box(&q), black_box(&x_prev), &o)
         })
     });
+    // The warm start with memory (`Refiner`), alternating between the two operating points so
+    // that every call refines a changed problem; with the options of the controller's warm
+    // policy.
+    let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+    refiner.refine(&a, &s, &q, &warm).unwrap();
+    let pts = [a2, a];
+    let mut k = 0usize;
+    g.bench_function("n4_f64_warm_chord", |bch| {
+        bch.iter(|| {
+            k ^= 1;
+            refiner.refine(black_box(&pts[k]), black_box(&s), black_box(&q), &warm)
+        })
+    });
+    assert_eq!(refiner.last_kind(), RefineKind::Chord, "the chord bench refreshed or went cold");
     g.bench_function("min_rho_n4", |bch| {
         bch.iter(|| min_rho(black_box(&a), black_box(&b), black_box(&q), 0.1, &n, 1e-3, &o))
     });

@@ -1,10 +1,12 @@
 //! Instruction-count profile of the fixed-size Riccati solver (N = 4, the benchmark's IMM case).
 //!
 //! `scripts/profile_riccati.sh` runs this under callgrind (instructions per solve): `cold` = `riccati/n4_f64`'s call,
-//! `warm` = `riccati/n4_f64_warm`'s call, `warm_default` = `riccati/n4_f64_warm_default`'s, each repeated `reps` times (argument 2, default 1000);
+//! `warm` = `riccati/n4_f64_warm`'s call, `warm_default` = `riccati/n4_f64_warm_default`'s, `chord` = `riccati/n4_f64_warm_chord`'s, each repeated `reps` times (argument 2, default 1000);
 //! `vd1` = one `closed_loop/vd1_every_tick` run.
 
-use imm_control::core::riccati::{Options, hinf_quadratic, refine_care, solve_care};
+use imm_control::core::riccati::{
+    Options, RefineKind, Refiner, hinf_quadratic, lyapunov_unknowns, refine_care, solve_care,
+};
 use imm_control::core::{ImmParams, ImmServo, StateScaling};
 use nalgebra::{SMatrix, SVector};
 use std::hint::black_box;
@@ -38,6 +40,19 @@ fn main() {
         return;
     }
     let mut steps = 0u32;
+    if mode == "chord" {
+        // Alternating between the two operating points: every call refines a changed problem.
+        let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+        refiner.refine(&a, &s, &q, &warm).expect("solvable");
+        let (pts, mut chord) = ([a2, a], 0u32);
+        for k in 0..reps {
+            let sol = refiner.refine(black_box(&pts[k % 2]), black_box(&s), black_box(&q), &warm);
+            steps += u32::from(sol.expect("solvable").diagnostics.refinement_steps);
+            chord += u32::from(refiner.last_kind() == RefineKind::Chord);
+        }
+        println!("{mode}: {reps} solves, {steps} steps kept, {chord} chord-only");
+        return;
+    }
     for _ in 0..reps {
         let sol = match mode {
             "warm" => refine_care(black_box(&a2), black_box(&s), black_box(&q), &x_prev, &warm),

@@ -9,7 +9,7 @@ cargo build --release --example riccati_profile
 BIN=target/release/examples/riccati_profile
 OUT=$(mktemp -d)
 base=$(valgrind --tool=callgrind --callgrind-out-file="$OUT/base" "$BIN" cold 0 2>&1 | sed -n 's/.*Collected : //p')
-for mode in cold warm warm_default; do
+for mode in cold warm warm_default chord; do
     total=$(valgrind --tool=callgrind --callgrind-out-file="$OUT/$mode" "$BIN" "$mode" "$REPS" 2>&1 | sed -n 's/.*Collected : //p')
     echo "$mode: $(( (total - base) / REPS )) instructions per solve"
 done

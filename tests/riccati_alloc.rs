@@ -4,7 +4,9 @@
 //! This file is a separate test binary because of the `#[global_allocator]`; it is the only
 //! place with `unsafe` code.
 
-use imm_control::core::riccati::{Options, hinf_quadratic, min_rho, refine_care, solve_care};
+use imm_control::core::riccati::{
+    Options, Refiner, hinf_quadratic, lyapunov_unknowns, min_rho, refine_care, solve_care,
+};
 use imm_control::core::{ImmParams, ImmServo, StateScaling};
 use nalgebra::{SMatrix, SVector};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -50,8 +52,12 @@ fn zero_allocations_and_stack() {
     let i8 = SMatrix::<f64, 8, 8>::identity();
     // Warm up (first calls of std may allocate for its own reasons, e.g. thread-locals).
     let x = solve_care(&a, &s, &q, &o).unwrap().x;
+    let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
     let before = ALLOCS.load(Ordering::SeqCst);
-    for _ in 0..10 {
+    for k in 0..10 {
+        // Cold at k = 0, chord steps after (`a` and `a * (1 + 1e-6)` alternate).
+        let ak = if k % 2 == 0 { a } else { a * (1.0 + 1e-6) };
+        std::hint::black_box(refiner.refine(&ak, &s, &q, &o).unwrap());
         std::hint::black_box(solve_care(&a, &s, &q, &o).unwrap());
         std::hint::black_box(solve_care(&a32, &s32, &q32, &o32).unwrap());
         std::hint::black_box(refine_care(&a, &s, &q, &x, &o).unwrap());

@@ -170,3 +170,69 @@ fn warm_start_without_eigenvalues_reports_a_certified_bound() {
         x_prev = Some(b.x);
     }
 }
+
+/// The warm start with memory follows a trajectory of operating points with chord steps, its
+/// `X` within the chord target of the cold solve's, and falls back to a cold solve (and
+/// rebuilds its state) when the data jump.
+#[test]
+fn refiner_tracks_cold_solutions_along_a_stroke() {
+    use imm_control::core::riccati::{RefineKind, Refiner, lyapunov_unknowns};
+    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+    let scaling = StateScaling::<f64, 4>::imm_default();
+    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let o = Options::default();
+    let lean = Options { closed_loop_eigenvalues: false, ..o };
+    let problem = |t: f64| {
+        let x = SVector::from([20.0 + 40.0 * t, 1e6 + 3e6 * t, 0.01 + 0.1 * t, 0.05 + 0.1 * t]);
+        let lin = scaling.scale_linearization(&plant.jacobian(&x));
+        let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+        (lin.a, s)
+    };
+    let mut r = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+    assert!(!r.is_warm());
+    let mut kinds = [0usize; 3];
+    let mut worst = 0.0f64;
+    for k in 0..200 {
+        // Ticks of 0.05 % of the stroke, then one jump across half of it.
+        let t = if k < 150 { f64::from(k) / 2000.0 } else { 0.5 + f64::from(k) / 2000.0 };
+        let (a, s) = problem(t);
+        let opts = if k % 2 == 0 { o } else { lean };
+        let got = r.refine(&a, &s, &q, &opts).unwrap();
+        let cold = solve_care(&a, &s, &q, &o).unwrap();
+        kinds[r.last_kind() as usize] += 1;
+        assert!(got.diagnostics.residual <= o.residual_tol * CHORD_FRACTION, "{k}");
+        worst = worst.max(rel_err(&got.x, &cold.x));
+        assert!(rel_err(&got.x, &cold.x) < REFINER_FORWARD, "{k}: {}", rel_err(&got.x, &cold.x));
+        let (mg, mc) = (got.diagnostics.min_eig_x, cold.diagnostics.min_eig_x);
+        assert!((mg - mc).abs() <= 1e-12 * cold.x.norm(), "{k}: min eig {mg} vs {mc}");
+        assert!(got.diagnostics.max_re_closed_loop < 0.0);
+        if k == 0 {
+            assert_eq!(r.last_kind(), RefineKind::Cold);
+        }
+        if k == 150 {
+            assert_ne!(r.last_kind(), RefineKind::Chord, "a jump across half the stroke");
+        }
+    }
+    println!("worst forward error {worst:.2e}, kinds {kinds:?}");
+    // Nearly every tick is chord steps only.
+    let (chord, refreshed, cold) = (kinds[0], kinds[1], kinds[2]);
+    assert!(chord >= 190 && cold <= 2, "chord {chord} refreshed {refreshed} cold {cold}");
+    // Bad data: a named error, and the state survives a validation error.
+    let (a, s) = problem(0.6);
+    assert_eq!(r.refine(&(a * f64::NAN), &s, &q, &o).unwrap_err(), RiccatiError::NonFinite);
+    assert!(r.is_warm());
+    r.refine(&a, &s, &q, &o).unwrap();
+    assert_eq!(r.last_kind(), RefineKind::Chord);
+    r.reset();
+    assert!(!r.is_warm());
+    // A wrong third parameter is refused.
+    let mut bad = Refiner::<f64, 4, 9>::new();
+    assert_eq!(bad.refine(&a, &s, &q, &o).unwrap_err(), RiccatiError::UnsupportedDimension);
+}
+
+/// The chord steps stop at a relative residual of `residual_tol / 64` (`CHORD_TARGET_FRACTION`).
+const CHORD_FRACTION: f64 = 1.0 / 64.0;
+/// Forward error of a chord-refined `X` against the cold solve. The chord steps stop at a
+/// residual of 2.3e-10; this test prints the worst error it sees (measured: 1.3e-10); the
+/// bound leaves a factor of about 20 for other trajectories at that residual.
+const REFINER_FORWARD: f64 = 3e-9;

@@ -6,7 +6,7 @@ use super::status::{GainSource, Saturation, TickOutput, TickStatus};
 use crate::flatness::FlatReference;
 use crate::plant::ImmServo;
 use crate::reference::FlatSample;
-use crate::riccati::{self, Options, RiccatiError, Solution};
+use crate::riccati::{self, Options, Refiner, RiccatiError, Solution, lyapunov_unknowns};
 use crate::scalar::{Real, all_finite, c};
 use crate::scaling::StateScaling;
 use nalgebra::{SMatrix, SVector};
@@ -21,7 +21,8 @@ struct ScaledProblem<T> {
 /// The optimal robust tracking controller: per-tick linearisation, Riccati equation (25),
 /// `u = sat(u_d - K (x - x_d))`. See the [module documentation](super).
 ///
-/// Memory: a few hundred bytes, no allocation. Per tick with [`GainPolicy::EveryTick`]: one
+/// Memory: 3,616 bytes for `f64`, 1,888 for `f32` (`size_of`, printed by the test
+/// `memory_footprint`), most of it the warm policy's refinement state; no allocation. Per tick with [`GainPolicy::EveryTick`]: one
 /// analytic Jacobian and one 4-state cold Riccati solve (8 x 8 Hamiltonian).
 #[derive(Clone, Copy, Debug)]
 pub struct RobustTracker<T> {
@@ -36,6 +37,8 @@ pub struct RobustTracker<T> {
     design_h: SMatrix<T, 4, 4>,
     gain: SMatrix<T, 1, 4>,
     h: SMatrix<T, 4, 4>,
+    /// The warm policy's refinement state (factorisation carried between ticks).
+    refiner: Refiner<T, 4, { lyapunov_unknowns(4) }>,
     schedule: GainSchedule<T>,
     u_prev: T,
     ticks: u64,
@@ -71,6 +74,7 @@ impl<T: Real> RobustTracker<T> {
             design_h: SMatrix::zeros(),
             gain: SMatrix::zeros(),
             h: SMatrix::zeros(),
+            refiner: Refiner::new(),
             schedule: GainSchedule::empty(),
             u_prev: design.u_min,
             ticks: 0,
@@ -155,19 +159,19 @@ impl<T: Real> RobustTracker<T> {
     }
 
     fn refine_at(
-        &self,
+        &mut self,
         x: &SVector<T, 4>,
     ) -> Result<(Solution<T, 4>, SMatrix<T, 1, 4>), RiccatiError> {
         let p = self.scaled_problem(x)?;
-        // One Newton-Kleinman step per tick: the previous tick's H is well inside the
-        // quadratic-convergence basin (consecutive operating points differ little), so a second
-        // step changes H by less than the residual tolerance; the acceptance checks still run.
-        // The tick reports the residual and min eig X, not the closed-loop eigenvalues: the
-        // Lyapunov certificate's bound proves the closed loop Hurwitz without them.
+        // Chord steps with the factorisation kept from earlier ticks (`riccati::Refiner`;
+        // consecutive operating points differ little), a new factorisation only when they
+        // converge too slowly; the acceptance checks still run. The tick reports the residual
+        // and min eig X, not the closed-loop eigenvalues: the Lyapunov certificate's bound
+        // proves the closed loop Hurwitz without them. A cold fallback takes one Newton step.
         let mut opts = self.design.riccati;
         opts.max_refinement_steps = 1;
         opts.closed_loop_eigenvalues = false;
-        let sol = riccati::refine_care(&p.a, &p.s, &self.qs, &self.h, &opts)?;
+        let sol = self.refiner.refine(&p.a, &p.s, &self.qs, &opts)?;
         let k = self.gain_of(&p.b, &sol.x);
         if !all_finite(&k) {
             return Err(RiccatiError::NonFinite);
@@ -270,6 +274,7 @@ impl<T: Real> RobustTracker<T> {
     pub fn reset(&mut self) {
         self.gain = self.design_gain;
         self.h = self.design_h;
+        self.refiner.reset();
         self.u_prev = self.design.u_min;
         self.ticks = 0;
         self.failures = 0;
@@ -283,6 +288,12 @@ impl<T: Real> RobustTracker<T> {
     /// The gain of the design point (physical units).
     pub fn design_gain(&self) -> &SMatrix<T, 1, 4> {
         &self.design_gain
+    }
+
+    /// The Riccati solution H behind the gain of the last solved or refined tick (the design
+    /// point's before the first one; scaled states).
+    pub fn solution(&self) -> &SMatrix<T, 4, 4> {
+        &self.h
     }
 
     /// The Riccati solution H of the design point (scaled states).
@@ -329,6 +340,18 @@ mod tests {
 
     /// model.md section 6: SI gain ~ [0.0475 V/(rad/s), 2.30e-5 V/Pa, 30.0 V/m, 174 V/(m/s)]
     /// (3 significant digits quoted, hence 1 % tolerance).
+    #[test]
+    fn memory_footprint() {
+        // The doc comment of `RobustTracker` quotes these sizes.
+        extern crate std;
+        std::println!(
+            "RobustTracker<f64> {} B, <f32> {} B",
+            core::mem::size_of::<RobustTracker<f64>>(),
+            core::mem::size_of::<RobustTracker<f32>>()
+        );
+        assert!(core::mem::size_of::<RobustTracker<f32>>() <= 4096);
+    }
+
     #[test]
     fn design_gain_matches_model_md() {
         let t = tracker(GainPolicy::EveryTick);

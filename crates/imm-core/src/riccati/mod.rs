@@ -81,9 +81,13 @@ mod options;
 mod rho;
 mod schur;
 mod symeig;
+mod warm;
 pub use error::RiccatiError;
 pub use options::{Diagnostics, Options, RhoBracket, Solution};
 pub use rho::{hinf_quadratic, lqr_quadratic, min_rho};
+pub use warm::{
+    CHORD_REFRESH, CHORD_TARGET_FRACTION, MAX_CHORD_STEPS, RefineKind, Refiner, lyapunov_unknowns,
+};
 
 use crate::scalar::{Real, all_finite};
 use hamiltonian::Balanced;
@@ -275,7 +279,33 @@ fn finish<T: Real, const N: usize>(
         &mut cert,
     )
     .map_err(|_| RiccatiError::NotStabilizing)?;
-    let x = SMatrix::<T, N, N>::from_fn(|i, j| xb[(i, j)] / (bal.d[i] * bal.d[j]));
+    let ac = bal.a - bal.s * xb;
+    let bound = cert.as_ref().and_then(|c| c.max_re_bound(&ac));
+    accept(q, bal, &xb, &res_b, kept, rcond, hamiltonian_eig, bound, &ac, None, opts)
+}
+
+/// Unbalancing and the acceptance checks (step 8) of a refined balanced `xb` with residual
+/// `res_b` and closed loop `ac = Ab - Sb Xb`; `bound` is the Lyapunov certificate's bound on
+/// `max Re eig(ac)` when it holds. With `v_min`, an approximate eigenvector of the smallest
+/// eigenvalue of `X` (a warm start's), `min_eig_x` is first tried by the certified
+/// `symeig::min_eigenvalue_near`, and `v_min` is left aimed at the minimum.
+#[allow(clippy::too_many_arguments)]
+fn accept<T: Real, const N: usize>(
+    q: &SMatrix<T, N, N>,
+    bal: &Balanced<T, N>,
+    xb: &SMatrix<T, N, N>,
+    res_b: &newton::Residual<T, N>,
+    kept: u8,
+    rcond: T,
+    hamiltonian_eig: Option<[Complex<T>; N]>,
+    bound: Option<T>,
+    ac: &SMatrix<T, N, N>,
+    v_min: Option<&mut nalgebra::SVector<T, N>>,
+    opts: &Options<T>,
+) -> Result<Solution<T, N>, RiccatiError> {
+    // Powers of two: multiplying by the reciprocals is exact, as dividing is.
+    let dinv = bal.d.map(|v| T::one() / v);
+    let x = SMatrix::<T, N, N>::from_fn(|i, j| xb[(i, j)] * (dinv[i] * dinv[j]));
     let x = sym(&x);
     if !all_finite(&x) {
         return Err(RiccatiError::NonFinite);
@@ -288,20 +318,40 @@ fn finish<T: Real, const N: usize>(
     // carried over to the final X (`Certificate::max_re_bound`), with the Hamiltonian's stable
     // eigenvalues as the closed-loop ones (cold) or, if asked, only the certified bound
     // (warm); otherwise the eigenvalues of A - S X.
-    let ac = bal.a - bal.s * xb;
-    let bound = cert.as_ref().and_then(|c| c.max_re_bound(&ac));
     let (max_re, stable_eigenvalues) = match (hamiltonian_eig, bound) {
         (Some(e), Some(_)) => {
             let max_re = e.iter().fold(-T::MAX, |m, v| if v.re > m { v.re } else { m });
             (max_re, e)
         }
         (None, Some(b)) if !opts.closed_loop_eigenvalues => (b, [Complex::new(T::NAN, T::NAN); N]),
-        _ => closed_loop_eigenvalues(&ac, opts)?,
+        _ => closed_loop_eigenvalues(ac, opts)?,
     };
     if !(max_re < T::zero()) {
         return Err(RiccatiError::NotStabilizing);
     }
-    let min_eig_x = symeig::min_eigenvalue(&x).map_err(|_| RiccatiError::SchurNotConverged)?;
+    let near = v_min.as_ref().and_then(|v| {
+        let mut w = **v;
+        symeig::min_eigenvalue_near(&x, &mut w).map(|m| (m, w))
+    });
+    let min_eig_x = match near {
+        Some((m, w)) => {
+            if let Some(v) = v_min {
+                *v = w;
+            }
+            m
+        }
+        None => {
+            let m = symeig::min_eigenvalue(&x).map_err(|_| RiccatiError::SchurNotConverged)?;
+            if let Some(v) = v_min {
+                // Aim the eigenvector at the minimum for the next call (an exact shift: one
+                // inverse-iteration step).
+                if let Some(w) = symeig::inverse_step(&x, m, v) {
+                    *v = w;
+                }
+            }
+            m
+        }
+    };
     if opts.require_positive_definite && !(min_eig_x > T::zero()) {
         return Err(RiccatiError::NotPositiveDefinite);
     }

@@ -46,9 +46,11 @@ impl<T: Real, const N: usize> Residual<T, N> {
     /// the second evaluation. `q` is the unbalanced `Q`.
     pub(crate) fn unbalanced_rel(&self, q: &SMatrix<T, N, N>, d: &nalgebra::SVector<T, N>) -> T {
         let (mut nr, mut na, mut nx) = (T::zero(), T::zero(), T::zero());
+        // Powers of two: multiplying by the reciprocals is exact, as dividing is.
+        let dinv = d.map(|v| T::one() / v);
         for j in 0..N {
             for i in 0..N {
-                let w = T::one() / (d[i] * d[j]);
+                let w = dinv[i] * dinv[j];
                 let (r, p, m) = (self.r[(i, j)] * w, self.atx[(i, j)] * w, self.xsx[(i, j)] * w);
                 nr += r * r;
                 na += p * p;
@@ -91,18 +93,22 @@ fn packed(i: usize, j: usize, n: usize) -> usize {
 
 /// The LU factorisation with partial pivoting of the symmetric-vectorised Lyapunov operator
 /// `Y -> Ac^T Y + Y Ac` on the `MM = N(N+1)/2` packed unknowns, stored as the elimination
-/// record: step `col` interchanges rows `col` and `piv[col]`, then subtracts `l[r][col]` times
+/// record: step `col` interchanges rows `col` and `piv[col]`, then subtracts `l[col][r]` times
 /// row `col` from each row `r > col` (positions at that step, so [`LyapLu::solve`] replays the
-/// steps in order); `U` on and above the diagonal of `u`.
+/// steps in order; stored by step, so that the replay reads contiguous rows); `U` on and above
+/// the diagonal of `u`, the reciprocals of its diagonal in `dinv`.
+#[derive(Clone, Copy, Debug)]
 pub(crate) struct LyapLu<T, const MM: usize> {
     u: [[T; MM]; MM],
     l: [[T; MM]; MM],
+    dinv: [T; MM],
     piv: [usize; MM],
 }
 
 impl<T: Real, const MM: usize> LyapLu<T, MM> {
     pub(crate) fn new() -> Self {
-        Self { u: [[T::zero(); MM]; MM], l: [[T::zero(); MM]; MM], piv: [0; MM] }
+        let zero = T::zero();
+        Self { u: [[zero; MM]; MM], l: [[zero; MM]; MM], dinv: [zero; MM], piv: [0; MM] }
     }
 
     /// Builds and factorises the operator of `ac` and solves `Ac^T Y_r + Y_r Ac = C_r` on the
@@ -186,12 +192,13 @@ impl<T: Real, const MM: usize> LyapLu<T, MM> {
             let (top, rest) = a.split_at_mut(col + 1);
             let prow = &top[col];
             let inv = T::one() / prow[col];
+            self.dinv[col] = inv;
             let (btop, brest) = b.split_at_mut(col + 1);
             let bc = btop[col];
-            let it = rest.iter_mut().zip(l[col + 1..].iter_mut()).zip(brest.iter_mut());
-            for ((row, lrow), bv) in it {
+            let it = rest.iter_mut().zip(l[col][col + 1..].iter_mut()).zip(brest.iter_mut());
+            for ((row, lv), bv) in it {
                 let f = row[col] * inv;
-                lrow[col] = f;
+                *lv = f;
                 if f != zero {
                     // Whole-row update (constant length, vectorised): the entries left of
                     // `col` are never read again, so updating them too changes nothing.
@@ -219,14 +226,12 @@ impl<T: Real, const MM: usize> LyapLu<T, MM> {
             if p != col {
                 b.swap(p, col);
             }
-            let (top, rest) = b.split_at_mut(col + 1);
-            let bc = top[col];
-            for (bv, lrow) in rest.iter_mut().zip(self.l[col + 1..].iter()) {
-                let f = lrow[col];
-                if f != T::zero() {
-                    for (x, &v) in bv.iter_mut().zip(bc.iter()) {
-                        *x -= f * v;
-                    }
+            let bc = b[col];
+            let lc = &self.l[col];
+            for r in col + 1..MM {
+                let f = lc[r];
+                for k in 0..R {
+                    b[r][k] -= f * bc[k];
                 }
             }
         }
@@ -243,7 +248,7 @@ impl<T: Real, const MM: usize> LyapLu<T, MM> {
                     *x -= f * bv;
                 }
             }
-            let inv = T::one() / u[col][col];
+            let inv = self.dinv[col];
             for x in v.iter_mut() {
                 *x *= inv;
             }
@@ -300,6 +305,7 @@ pub(crate) struct NotCertified;
 
 /// A Lyapunov matrix: `P > 0` (proven) solving `(A - S X0)^T P + P (A - S X0) = -I` well
 /// enough for [`hurwitz_certificate`]. Used again for the `A - S X` of a nearby `X`.
+#[derive(Clone, Copy, Debug)]
 pub(crate) struct Certificate<T, const N: usize> {
     pub p: SMatrix<T, N, N>,
 }

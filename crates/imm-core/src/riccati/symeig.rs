@@ -10,10 +10,11 @@
 //! respect to `||X||_2` (`tests` check `100 N eps ||X||_F` against the nonsymmetric QR).
 //! Cost for `N = 4`: about 1.8k instructions, against 5k for the nonsymmetric QR it replaces.
 
+use super::newton::cholesky_pd;
 use super::schur::hessenberg;
 use super::schur::{NoConvergence, Sq};
 use crate::scalar::Real;
-use nalgebra::SMatrix;
+use nalgebra::{SMatrix, SVector};
 
 /// `sqrt(a^2 + b^2)` without overflow or destructive underflow.
 #[inline]
@@ -89,6 +90,111 @@ pub(crate) fn min_eigenvalue<T: Real, const N: usize>(
         mn = if v < mn { v } else { mn };
     }
     Ok(mn * scale)
+}
+
+/// One step of inverse iteration: `(X - shift I)^-1 v`, normalised. Gaussian elimination with
+/// partial pivoting; a pivot below `eps ||X||_F` is replaced by that (the usual treatment: a
+/// singular `X - shift I` only means that `shift` is an eigenvalue). `None` if the result is
+/// zero or not finite.
+pub(crate) fn inverse_step<T: Real, const N: usize>(
+    x: &SMatrix<T, N, N>,
+    shift: T,
+    v: &SVector<T, N>,
+) -> Option<SVector<T, N>> {
+    let mut a = *x;
+    for i in 0..N {
+        a[(i, i)] -= shift;
+    }
+    let tiny = x.norm() * T::EPSILON;
+    let mut b = *v;
+    for col in 0..N {
+        let mut p = col;
+        let mut pv = a[(col, col)].abs();
+        for r in col + 1..N {
+            if a[(r, col)].abs() > pv {
+                pv = a[(r, col)].abs();
+                p = r;
+            }
+        }
+        if p != col {
+            a.swap_rows(p, col);
+            b.swap_rows(p, col);
+        }
+        if !(pv > tiny) {
+            a[(col, col)] = tiny;
+        }
+        let inv = T::one() / a[(col, col)];
+        for r in col + 1..N {
+            let f = a[(r, col)] * inv;
+            for cc in col + 1..N {
+                let u = a[(col, cc)];
+                a[(r, cc)] -= f * u;
+            }
+            let bc = b[col];
+            b[r] -= f * bc;
+        }
+    }
+    for i in (0..N).rev() {
+        let mut w = b[i];
+        for j in i + 1..N {
+            w -= a[(i, j)] * b[j];
+        }
+        b[i] = w / a[(i, i)];
+    }
+    let n = b.norm();
+    if n.finite() && n > T::zero() { Some(b / n) } else { None }
+}
+
+/// Rayleigh-quotient steps of [`min_eigenvalue_near`]: the iteration converges cubically, so two
+/// take an eigenvector error of 1e-4 (a control tick's change) to the round-off level.
+pub(crate) const RQI_STEPS: usize = 2;
+
+/// The smallest eigenvalue of the symmetric `x`, certified, from an approximate eigenvector
+/// `v` of it (unit length; for instance the previous control tick's); `v` is replaced by the
+/// improved one. `None` when the certificate fails (use [`min_eigenvalue`]).
+///
+/// Up to [`RQI_STEPS`] Rayleigh-quotient-iteration steps (`w <- (X - rho I)^-1 w` normalised,
+/// `rho = w^T X w`, from `w = v`), until `r = ||X w - rho w|| <= delta`. Some eigenvalue of `X`
+/// lies within `r` of `rho` (symmetric `X`). With `delta = 16 N eps ||X||_F`, `r <= delta` is
+/// required, and `X - sigma I`, `sigma = rho - r - delta`, must pass the Cholesky test with
+/// Demmel's backward-error margin (as in the Lyapunov certificate), which proves every
+/// eigenvalue above `sigma`. So `|rho - lambda_min| <= r + delta` plus the rounding of `r`
+/// (a few `N eps ||X||`): within `40 N eps ||X||_F`. Cost at `N = 4`: about a third of
+/// [`min_eigenvalue`]'s.
+pub(crate) fn min_eigenvalue_near<T: Real, const N: usize>(
+    x: &SMatrix<T, N, N>,
+    v: &mut SVector<T, N>,
+) -> Option<T> {
+    let nf = T::of_f64(N as f64);
+    let delta = T::of_f64(16.0) * nf * T::EPSILON * x.norm();
+    let (mut w, mut rho, mut r) = (*v, v.dot(&(x * *v)), T::MAX);
+    for _ in 0..RQI_STEPS {
+        w = inverse_step(x, rho, &w)?;
+        let xw = x * w;
+        rho = w.dot(&xw);
+        r = (xw - w * rho).norm();
+        if r <= delta {
+            break;
+        }
+    }
+    if !(r <= delta && rho.finite()) {
+        return None;
+    }
+    let sigma = rho - r - delta;
+    let mut m = *x;
+    let mut dmax = T::zero();
+    for i in 0..N {
+        m[(i, i)] -= sigma;
+        if m[(i, i)].abs() > dmax {
+            dmax = m[(i, i)].abs();
+        }
+    }
+    let two = T::one() + T::one();
+    if !cholesky_pd(&m, two * nf * (nf + T::one()) * T::EPSILON * dmax) {
+        return None;
+    }
+    *v = w;
+    Some(rho)
 }
 
 /// Eigenvalues (unordered, in `d`) of the symmetric tridiagonal matrix with diagonal `d` and
@@ -192,6 +298,31 @@ mod tests {
             check::<5>(&mut seed, 3.0);
             check::<8>(&mut seed, 1e-3);
         }
+    }
+
+    #[test]
+    fn near_method_is_certified_or_declines() {
+        let mut seed = 11u64;
+        let (mut certified, mut total) = (0, 0);
+        for k in 0..400 {
+            let m = SMatrix::<f64, 4, 4>::from_fn(|_, _| lcg(&mut seed));
+            let x = (m + m.transpose()) * 0.5 * 10f64.powi(k % 9 - 4);
+            let want = min_eigenvalue(&x).ok().unwrap();
+            // The exact eigenvector of the minimum, perturbed; and an arbitrary vector.
+            let mut good = inverse_step(&x, want, &SVector::repeat(0.5)).unwrap();
+            good = inverse_step(&x, want, &good).unwrap();
+            let p = SVector::<f64, 4>::from_fn(|_, _| lcg(&mut seed) * 1e-3);
+            for mut v in [(good + p).normalize(), SVector::<f64, 4>::repeat(0.5)] {
+                total += 1;
+                if let Some(got) = min_eigenvalue_near(&x, &mut v) {
+                    certified += 1;
+                    let tol = 40.0 * 4.0 * f64::EPSILON * x.norm();
+                    assert!((got - want).abs() <= tol, "{got} {want} {x}");
+                }
+            }
+        }
+        // Every start near the right eigenvector is certified; arbitrary ones often are not.
+        assert!(certified >= 400 && certified < total, "{certified} of {total}");
     }
 
     #[test]

@@ -1,0 +1,297 @@
+//! Warm-started refinement with memory: the control-tick form of [`refine_care`](super::refine_care).
+//!
+//! Consecutive control ticks solve nearly the same Riccati equation. [`refine_care`] starts
+//! from the previous tick's `X` but still factorises a new Lyapunov operator (the Newton step,
+//! `N(N+1)/2`-square LU) and certifies the closed loop from scratch. A [`Refiner`] also keeps
+//! what that work produced: the balancing, the LU factorisation of the last Lyapunov operator
+//! and its Lyapunov matrix `P`. A call then costs substitutions and residuals only, as long
+//! as the operating point stays near the one of the stored factorisation.
+//!
+//! # Algorithm ([`Refiner::refine`])
+//! 1. Validate the data as [`solve_care`] does; scale it with the stored power-of-two
+//!    balancing `D` (an exact similarity, whatever data it was chosen for).
+//! 2. Chord (simplified Newton) steps from the stored `X`: solve
+//!    `Ac0^T D + D Ac0 = -R(X)` with the stored factorisation (`Ac0` the closed loop at the last
+//!    factorisation), `X <- X + D`, each kept only if the relative residual falls. The chord
+//!    iteration converges linearly with a factor `theta` about `||Ac - Ac0||` times the
+//!    conditioning of the Lyapunov operator; it stops once the residual is at most
+//!    `residual_tol / 64` ([`CHORD_TARGET_FRACTION`]), the correction is below
+//!    `refine_tol ||X||`, or after [`MAX_CHORD_STEPS`].
+//! 3. Refresh: if the target was not reached or the measured contraction (ratio of successive
+//!    residuals) exceeds [`CHORD_REFRESH`], the operator is factorised again at the current `X`
+//!    and a full (guarded) Newton step taken with it; the new factorisation, with a new `P`
+//!    (the same [`hurwitz_certificate`](super::newton) test as the warm start), replaces the
+//!    stored one.
+//! 4. Acceptance as in [`solve_care`]: residual `<= residual_tol`, and `A - S X` Hurwitz,
+//!    proven by the stored `P` (`(A - S X)^T P + P (A - S X) = -(I - E)` with
+//!    `||E||_F <= 1/2`, computed exactly rather than bounded; after a failed check the
+//!    refresh of step 3 is tried once). The closed-loop eigenvalues are computed only with
+//!    `Options::closed_loop_eigenvalues` (else the certified bound is reported). `min_eig_x`
+//!    comes from two Rayleigh-quotient steps from the stored eigenvector, certified by a
+//!    Cholesky test (within `40 N eps ||X||_F`; `symeig::min_eigenvalue_near`), else from the
+//!    tridiagonal QL iteration of a cold solve.
+//! 5. Anything else, or no stored state (first call, after [`Refiner::reset`]), runs
+//!    [`solve_care`] and builds a new state at its solution (one factorisation).
+//!
+//! # Accuracy
+//! Every returned `X` passed the same residual and Hurwitz checks as a cold solve's. The
+//! chord steps end at a relative residual of at most `residual_tol / 64` (2.3e-10 in `f64`)
+//! or at the Newton stopping criterion, so `X` is as accurate as the problem's conditioning
+//! allows at that residual; a cold solve goes further, to the round-off floor.
+
+use super::hamiltonian::{self, Balanced};
+use super::newton::{Certificate, LyapLu, Residual, hurwitz_certificate, residual, sym};
+use super::{Options, RiccatiError, Solution, accept, solve_care, validate};
+use crate::scalar::{Real, all_finite, c};
+use nalgebra::{SMatrix, SVector};
+
+/// Chord steps end once the relative residual is at most this fraction of `residual_tol`.
+pub const CHORD_TARGET_FRACTION: f64 = 1.0 / 64.0;
+/// Largest number of chord steps per call before the operator is refreshed.
+pub const MAX_CHORD_STEPS: u8 = 4;
+/// A chord step whose residual ratio exceeds this refreshes the factorisation (the linear
+/// rate is then too slow to be cheaper than a Newton step).
+pub const CHORD_REFRESH: f64 = 0.1;
+
+/// The number of unknowns `N(N+1)/2` of the symmetric Lyapunov equation, the third parameter
+/// of [`Refiner`]: `Refiner<f64, 4, { lyapunov_unknowns(4) }>`.
+pub const fn lyapunov_unknowns(n: usize) -> usize {
+    n * (n + 1) / 2
+}
+
+/// What a [`Refiner`] call did (besides the solution's [`Diagnostics`](super::Diagnostics)).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RefineKind {
+    /// Chord steps with the stored factorisation only.
+    Chord,
+    /// Chord steps, then a new factorisation and a Newton step (the stored one is replaced).
+    Refreshed,
+    /// A cold solve ([`solve_care`]): first call, after a reset, or the warm path failed.
+    Cold,
+}
+
+/// The stored state: balancing, balanced `X`, LU factorisation and Lyapunov matrix.
+#[derive(Clone, Copy, Debug)]
+struct State<T, const N: usize, const MM: usize> {
+    d: SVector<T, N>,
+    xb: SMatrix<T, N, N>,
+    lu: LyapLu<T, MM>,
+    cert: Certificate<T, N>,
+    /// Unit eigenvector of the smallest eigenvalue of the last `X` (for `min_eig_x`).
+    v_min: SVector<T, N>,
+}
+
+/// Warm-started Riccati refinement that keeps its factorisation between calls (see the
+/// [module documentation](self)). `MM` must be [`lyapunov_unknowns`]`(N)`.
+///
+/// Memory: two `MM x MM` arrays and a few `N x N` ones (1.7 KiB for `f64`, `N = 4`; 21 KiB
+/// for `N = 8`). No allocation.
+#[derive(Clone, Copy, Debug)]
+pub struct Refiner<T, const N: usize, const MM: usize> {
+    state: Option<State<T, N, MM>>,
+    last: RefineKind,
+}
+
+impl<T: Real, const N: usize, const MM: usize> Default for Refiner<T, N, MM> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<T: Real, const N: usize, const MM: usize> Refiner<T, N, MM> {
+    /// An empty refiner: its first [`Self::refine`] is a cold solve.
+    pub const fn new() -> Self {
+        Self { state: None, last: RefineKind::Cold }
+    }
+
+    /// Forgets the stored state: the next call is a cold solve.
+    pub fn reset(&mut self) {
+        self.state = None;
+    }
+
+    /// `true` if a state is stored (the next call starts warm).
+    pub fn is_warm(&self) -> bool {
+        self.state.is_some()
+    }
+
+    /// What the last successful [`Self::refine`] did.
+    pub fn last_kind(&self) -> RefineKind {
+        self.last
+    }
+
+    /// The stabilising `X` of `A^T X + X A - X S X + Q = 0`, refined from the stored state
+    /// (see the [module documentation](self)); the state moves to the new solution.
+    ///
+    /// `opts.max_refinement_steps` limits the Newton steps of a cold solve, as there; the
+    /// chord steps are limited by [`MAX_CHORD_STEPS`].
+    ///
+    /// # Errors
+    /// [`RiccatiError::UnsupportedDimension`] if `MM != N(N+1)/2`; validation errors of the
+    /// data; the errors of [`solve_care`] when the warm path fails and the cold one does too
+    /// (the stored state is then dropped).
+    pub fn refine(
+        &mut self,
+        a: &SMatrix<T, N, N>,
+        s: &SMatrix<T, N, N>,
+        q: &SMatrix<T, N, N>,
+        opts: &Options<T>,
+    ) -> Result<Solution<T, N>, RiccatiError> {
+        if lyapunov_unknowns(N) != MM {
+            return Err(RiccatiError::UnsupportedDimension);
+        }
+        let (s, q) = validate(a, s, q, opts)?;
+        if let Some(state) = self.state.as_mut() {
+            if let Some((sol, kind)) = state.chord(a, &s, &q, opts) {
+                self.last = kind;
+                return Ok(sol);
+            }
+        }
+        self.state = None;
+        let sol = solve_care(a, &s, &q, opts)?;
+        self.state = State::at(a, &s, &q, &sol.x);
+        self.last = RefineKind::Cold;
+        Ok(sol)
+    }
+}
+
+impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
+    /// A state at the solution `x` of `(a, s, q)`: its balancing, and the factorisation and
+    /// Lyapunov certificate of its closed loop. `None` if the certificate fails.
+    fn at(
+        a: &SMatrix<T, N, N>,
+        s: &SMatrix<T, N, N>,
+        q: &SMatrix<T, N, N>,
+        x: &SMatrix<T, N, N>,
+    ) -> Option<Self> {
+        let bal = hamiltonian::balance(a, s, q);
+        let xb = sym(&SMatrix::from_fn(|i, j| x[(i, j)] * bal.d[i] * bal.d[j]));
+        let mut lu = LyapLu::new();
+        let ac = bal.a - bal.s * xb;
+        let zero = SMatrix::zeros();
+        let neg_eye = -SMatrix::<T, N, N>::identity();
+        let [_, p] = lu.factor_solve::<N, 2>(&ac, [&zero, &neg_eye])?;
+        hurwitz_certificate(&ac, &p)?;
+        let v_min = SVector::<T, N>::repeat(T::one()).normalize();
+        Some(Self { d: bal.d, xb, lu, cert: Certificate { p }, v_min })
+    }
+
+    /// Steps 1-4 of the module documentation; `None` sends the caller to the cold solve. The
+    /// state is updated only on success.
+    fn chord(
+        &mut self,
+        a: &SMatrix<T, N, N>,
+        s: &SMatrix<T, N, N>,
+        q: &SMatrix<T, N, N>,
+        opts: &Options<T>,
+    ) -> Option<(Solution<T, N>, RefineKind)> {
+        let d = self.d;
+        // Powers of two: multiplying by the reciprocals is exact, as dividing is.
+        let dinv = d.map(|v| T::one() / v);
+        let bal = Balanced {
+            a: SMatrix::from_fn(|i, j| a[(i, j)] * (d[j] * dinv[i])),
+            s: SMatrix::from_fn(|i, j| s[(i, j)] * (dinv[i] * dinv[j])),
+            q: SMatrix::from_fn(|i, j| q[(i, j)] * d[i] * d[j]),
+            d,
+        };
+        if !(all_finite(&bal.a) && all_finite(&bal.s) && all_finite(&bal.q)) {
+            return None;
+        }
+        let mut xb = self.xb;
+        let mut res = residual(&bal.a, &bal.s, &bal.q, &xb);
+        let target = opts.residual_tol * c::<T>(CHORD_TARGET_FRACTION);
+        let refresh_ratio = c::<T>(CHORD_REFRESH);
+        let mut kept = 0u8;
+        let mut slow = false;
+        for _ in 0..MAX_CHORD_STEPS {
+            if res.rel <= target {
+                break;
+            }
+            let Some([dx]) = self.lu.solve::<N, 1>([&(-res.r)]) else {
+                break;
+            };
+            let Some(rn) = step(&bal, &mut xb, &dx, &res) else {
+                slow = true;
+                break;
+            };
+            let ratio = rn.rel / res.rel;
+            res = rn;
+            kept += 1;
+            if dx.norm() <= opts.refine_tol * xb.norm() {
+                break;
+            }
+            if !(ratio <= refresh_ratio) {
+                slow = true;
+                break;
+            }
+        }
+        let mut kind = RefineKind::Chord;
+        let mut fresh = None;
+        if slow || res.rel > target {
+            fresh = Some(self.refresh(&bal, &mut xb, &mut res, &mut kept)?);
+            kind = RefineKind::Refreshed;
+        }
+        let mut ac = bal.a - bal.s * xb;
+        let mut cert = fresh.unwrap_or(self.cert);
+        let mut bound = cert.max_re_bound(&ac);
+        if bound.is_none() && fresh.is_none() {
+            // The stored P does not reach this closed loop: a new factorisation here.
+            cert = self.refresh(&bal, &mut xb, &mut res, &mut kept)?;
+            fresh = Some(cert);
+            kind = RefineKind::Refreshed;
+            ac = bal.a - bal.s * xb;
+            bound = cert.max_re_bound(&ac);
+        }
+        bound?;
+        let mut v_min = self.v_min;
+        let sol =
+            accept(q, &bal, &xb, &res, kept, T::one(), None, bound, &ac, Some(&mut v_min), opts)
+                .ok()?;
+        self.xb = xb;
+        self.v_min = v_min;
+        if let Some(cert) = fresh {
+            self.cert = cert;
+        }
+        Some((sol, kind))
+    }
+
+    /// Factorises the operator at the current `xb` (the stored LU is replaced), takes the
+    /// guarded Newton step it gives and returns the new Lyapunov certificate. `None` if the
+    /// factorisation or the certificate fails (the stored LU is then unusable, but the caller
+    /// drops the state on `None`).
+    fn refresh(
+        &mut self,
+        bal: &Balanced<T, N>,
+        xb: &mut SMatrix<T, N, N>,
+        res: &mut Residual<T, N>,
+        kept: &mut u8,
+    ) -> Option<Certificate<T, N>> {
+        let ac = bal.a - bal.s * *xb;
+        let neg_eye = -SMatrix::<T, N, N>::identity();
+        let [dx, p] = self.lu.factor_solve::<N, 2>(&ac, [&(-res.r), &neg_eye])?;
+        hurwitz_certificate(&ac, &p)?;
+        if let Some(rn) = step(bal, xb, &dx, res) {
+            *res = rn;
+            *kept += 1;
+        }
+        Some(Certificate { p })
+    }
+}
+
+/// `xb <- sym(xb + dx)` if that is finite and lowers the relative residual; its residual.
+fn step<T: Real, const N: usize>(
+    bal: &Balanced<T, N>,
+    xb: &mut SMatrix<T, N, N>,
+    dx: &SMatrix<T, N, N>,
+    res: &Residual<T, N>,
+) -> Option<Residual<T, N>> {
+    let xn = sym(&(*xb + dx));
+    if !all_finite(&xn) {
+        return None;
+    }
+    let rn = residual(&bal.a, &bal.s, &bal.q, &xn);
+    if !(rn.rel < res.rel) {
+        return None;
+    }
+    *xb = xn;
+    Some(rn)
+}
