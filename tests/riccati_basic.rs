@@ -236,3 +236,44 @@ const CHORD_FRACTION: f64 = 1.0 / 64.0;
 /// residual of 2.3e-10; this test prints the worst error it sees (measured: 1.3e-10); the
 /// bound leaves a factor of about 20 for other trajectories at that residual.
 const REFINER_FORWARD: f64 = 3e-9;
+
+/// Hinted cold solves (the previous tick's eigenvalues as QR shifts, its eigenvector for
+/// `min_eig_x`) give the cold solve's `X` up to round-off, also after a jump that makes the
+/// hints wrong.
+#[test]
+fn hinted_solves_match_cold_solves() {
+    use imm_control::core::riccati::{SolveHints, solve_care_hinted};
+    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+    let scaling = StateScaling::<f64, 4>::imm_default();
+    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let o = Options { max_refinement_steps: 1, ..Options::default() };
+    let mut hints = SolveHints::<f64, 4>::new();
+    let mut worst = 0.0f64;
+    for k in 0..120 {
+        let t = if k < 100 { f64::from(k) / 2000.0 } else { 0.6 - f64::from(k) / 1000.0 };
+        let x = SVector::from([20.0 + 40.0 * t, 1e6 + 3e6 * t, 0.01 + 0.1 * t, 0.05 + 0.1 * t]);
+        let lin = scaling.scale_linearization(&plant.jacobian(&x));
+        let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+        let got = solve_care_hinted(&lin.a, &s, &q, &mut hints, &o).unwrap();
+        let cold = solve_care(&lin.a, &s, &q, &o).unwrap();
+        worst = worst.max(rel_err(&got.x, &cold.x));
+        assert!(rel_err(&got.x, &cold.x) <= HINTED_FORWARD, "{k}: {}", rel_err(&got.x, &cold.x));
+        let (mg, mc) = (got.diagnostics.min_eig_x, cold.diagnostics.min_eig_x);
+        assert!((mg - mc).abs() <= 1e-12 * cold.x.norm(), "{k}: min eig {mg} vs {mc}");
+        assert!(hints.eigenvalues.is_some());
+    }
+    println!("worst hinted vs cold forward difference {worst:.2e}");
+    // Hints from an unrelated problem only cost time.
+    let (a, b) = imm_scaled();
+    let s = hinf_quadratic(&b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+    let mut wrong = SolveHints::<f64, 4>::new();
+    wrong.eigenvalues = Some([nalgebra::Complex::new(1e6, 3.0); 4]);
+    wrong.v_min = SVector::from([0.0, 0.0, 0.0, 1.0]);
+    let got = solve_care_hinted(&a, &s, &q, &mut wrong, &o).unwrap();
+    assert!(rel_err(&got.x, &solve_care(&a, &s, &q, &o).unwrap().x) <= HINTED_FORWARD);
+}
+
+/// Hinted and plain cold solves differ only by the rounding of different QR shifts, which the
+/// Newton step then takes to the round-off floor of the scaled IMM design (the fixtures
+/// measure its forward error at <= 4e-16); this test prints the largest difference it sees.
+const HINTED_FORWARD: f64 = 1e-13;

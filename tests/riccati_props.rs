@@ -2,7 +2,8 @@
 //! never a panic, in `f64` and `f32`.
 
 use imm_control::core::riccati::{
-    Options, RiccatiError, hinf_quadratic, lqr_quadratic, refine_care, solve_care,
+    Options, RiccatiError, SolveHints, hinf_quadratic, lqr_quadratic, refine_care, solve_care,
+    solve_care_hinted,
 };
 use nalgebra::SMatrix;
 use proptest::prelude::*;
@@ -80,10 +81,16 @@ fn check<const N: usize, const M: usize>(av: &[f64], bv: &[f64], cv: &[f64], rho
             assert!(bound < 0.0 && max_re <= bound + slack, "max Re {max_re} > bound {bound}");
         }
     }
-    // Indefinite (H-infinity) form.
+    // Indefinite (H-infinity) form; then a hinted solve of a nearby problem.
     let s = hinf_quadratic(&b, 1.0, rho, &SMatrix::<f64, N, N>::identity()).unwrap();
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
         verify(&a, &s, &q, &sol.x, RESIDUAL_F64);
+        let mut hints = SolveHints::new();
+        hints.eigenvalues = Some(sol.diagnostics.stable_eigenvalues);
+        let a2 = a * 1.001;
+        if let Ok(h) = solve_care_hinted(&a2, &s, &q, &mut hints, &o) {
+            verify(&a2, &s, &q, &h.x, RESIDUAL_F64);
+        }
     }
     // f32: verified in f64 with the f32 tolerance.
     let (a32, s32, q32) = (a.cast::<f32>(), s.cast::<f32>(), q.cast::<f32>());
@@ -97,7 +104,12 @@ fn garbage<const N: usize>(v: &[f64]) {
     let s = a * a.transpose();
     let q = a.transpose() * a;
     let o = Options::default();
+    let mut hints = SolveHints::<f64, N>::new();
+    hints.eigenvalues = Some([nalgebra::Complex::new(v[0], v[N - 1]); N]);
     for (aa, ss, qq) in [(a, s, q), (a, -s, q), (a, s, -q), (a, a, q), (SMatrix::zeros(), s, q)] {
+        if let Ok(sol) = solve_care_hinted(&aa, &ss, &qq, &mut hints, &o) {
+            assert!(sol.diagnostics.residual <= o.residual_tol);
+        }
         if let Ok(sol) = solve_care(&aa, &ss, &qq, &o) {
             assert!(
                 sol.diagnostics.residual <= o.residual_tol

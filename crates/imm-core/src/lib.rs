@@ -53,8 +53,8 @@ pub use jacobian::{Linearization, auto_jacobian};
 pub use plant::{ImmParams, ImmServo, ParameterError, Plant, PlantScalar};
 pub use reference::{FlatSample, ProfileError, Stage, VelocityProfile};
 pub use riccati::{
-    Diagnostics, Options, RhoBracket, RiccatiError, Solution, hinf_quadratic, lqr_quadratic,
-    min_rho, refine_care, solve_care,
+    Diagnostics, Options, Refiner, RhoBracket, RiccatiError, Solution, SolveHints, hinf_quadratic,
+    lqr_quadratic, min_rho, refine_care, solve_care, solve_care_hinted,
 };
 pub use scalar::Real;
 pub use scaling::StateScaling;

@@ -6,7 +6,9 @@ use super::status::{GainSource, Saturation, TickOutput, TickStatus};
 use crate::flatness::FlatReference;
 use crate::plant::ImmServo;
 use crate::reference::FlatSample;
-use crate::riccati::{self, Options, Refiner, RiccatiError, Solution, lyapunov_unknowns};
+use crate::riccati::{
+    self, Options, Refiner, RiccatiError, Solution, SolveHints, lyapunov_unknowns,
+};
 use crate::scalar::{Real, all_finite, c};
 use crate::scaling::StateScaling;
 use nalgebra::{SMatrix, SVector};
@@ -21,7 +23,7 @@ struct ScaledProblem<T> {
 /// The optimal robust tracking controller: per-tick linearisation, Riccati equation (25),
 /// `u = sat(u_d - K (x - x_d))`. See the [module documentation](super).
 ///
-/// Memory: 3,616 bytes for `f64`, 1,888 for `f32` (`size_of`, printed by the test
+/// Memory: 2,656 bytes for `f64`, 1,360 for `f32` (`size_of`, printed by the test
 /// `memory_footprint`), most of it the warm policy's refinement state; no allocation. Per tick with [`GainPolicy::EveryTick`]: one
 /// analytic Jacobian and one 4-state cold Riccati solve (8 x 8 Hamiltonian).
 #[derive(Clone, Copy, Debug)]
@@ -39,6 +41,9 @@ pub struct RobustTracker<T> {
     h: SMatrix<T, 4, 4>,
     /// The warm policy's refinement state (factorisation carried between ticks).
     refiner: Refiner<T, 4, { lyapunov_unknowns(4) }>,
+    /// What the solving policies' last cold solve leaves for the next (QR shifts, the
+    /// eigenvector of min eig H).
+    hints: SolveHints<T, 4>,
     schedule: GainSchedule<T>,
     u_prev: T,
     ticks: u64,
@@ -75,6 +80,7 @@ impl<T: Real> RobustTracker<T> {
             gain: SMatrix::zeros(),
             h: SMatrix::zeros(),
             refiner: Refiner::new(),
+            hints: SolveHints::new(),
             schedule: GainSchedule::empty(),
             u_prev: design.u_min,
             ticks: 0,
@@ -158,6 +164,22 @@ impl<T: Real> RobustTracker<T> {
         Ok((sol, k))
     }
 
+    /// [`Self::solve_at`] for the solving policies' ticks: the same cold solve, made cheaper
+    /// by the previous tick's eigenvalues and eigenvector (`riccati::solve_care_hinted`).
+    fn solve_tick(
+        &mut self,
+        x: &SVector<T, 4>,
+    ) -> Result<(Solution<T, 4>, SMatrix<T, 1, 4>), RiccatiError> {
+        let p = self.scaled_problem(x)?;
+        let opts = self.design.riccati;
+        let sol = riccati::solve_care_hinted(&p.a, &p.s, &self.qs, &mut self.hints, &opts)?;
+        let k = self.gain_of(&p.b, &sol.x);
+        if !all_finite(&k) {
+            return Err(RiccatiError::NonFinite);
+        }
+        Ok((sol, k))
+    }
+
     fn refine_at(
         &mut self,
         x: &SVector<T, 4>,
@@ -206,10 +228,8 @@ impl<T: Real> RobustTracker<T> {
         }
         let (mut residual, mut min_eig) = (nan, nan);
         let solved = match self.design.policy {
-            GainPolicy::EveryTick => Some(self.solve_at(x, &self.design.riccati)),
-            GainPolicy::EveryK { k } if tick % u64::from(k.max(1)) == 0 => {
-                Some(self.solve_at(x, &self.design.riccati))
-            }
+            GainPolicy::EveryTick => Some(self.solve_tick(x)),
+            GainPolicy::EveryK { k } if tick % u64::from(k.max(1)) == 0 => Some(self.solve_tick(x)),
             GainPolicy::Warm => Some(self.refine_at(x)),
             _ => None,
         };
@@ -275,6 +295,7 @@ impl<T: Real> RobustTracker<T> {
         self.gain = self.design_gain;
         self.h = self.design_h;
         self.refiner.reset();
+        self.hints = SolveHints::new();
         self.u_prev = self.design.u_min;
         self.ticks = 0;
         self.failures = 0;
@@ -344,10 +365,13 @@ mod tests {
     fn memory_footprint() {
         // The doc comment of `RobustTracker` quotes these sizes.
         extern crate std;
+        use crate::riccati::Refiner;
         std::println!(
-            "RobustTracker<f64> {} B, <f32> {} B",
+            "RobustTracker<f64> {} B, <f32> {} B; Refiner<f64, 4> {} B, <f64, 8> {} B",
             core::mem::size_of::<RobustTracker<f64>>(),
-            core::mem::size_of::<RobustTracker<f32>>()
+            core::mem::size_of::<RobustTracker<f32>>(),
+            core::mem::size_of::<Refiner<f64, 4, { lyapunov_unknowns(4) }>>(),
+            core::mem::size_of::<Refiner<f64, 8, { lyapunov_unknowns(8) }>>()
         );
         assert!(core::mem::size_of::<RobustTracker<f32>>() <= 4096);
     }

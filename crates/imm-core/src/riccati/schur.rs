@@ -18,6 +18,69 @@ pub(crate) struct Eigs<T, const K: usize> {
     pub im: [T; K],
 }
 
+/// Approximate eigenvalues used as shifts by [`hqr`]: up to `K` of them, complex pairs
+/// stored once (positive imaginary part).
+pub(crate) struct Hints<T, const K: usize> {
+    re: [T; K],
+    im: [T; K],
+    len: usize,
+}
+
+impl<T: Real, const K: usize> Hints<T, K> {
+    /// No hints: the standard shifts.
+    pub(crate) fn none() -> Self {
+        Self { re: [T::zero(); K], im: [T::zero(); K], len: 0 }
+    }
+
+    /// Adds the hint `re + i im` (`im >= 0`; a pair's conjugate is implied). Ignored if full or
+    /// not finite.
+    pub(crate) fn push(&mut self, re: T, im: T) {
+        if self.len < K && re.finite() && im.finite() {
+            self.re[self.len] = re;
+            self.im[self.len] = im.abs();
+            self.len += 1;
+        }
+    }
+
+    fn remove(&mut self, k: usize) {
+        self.len -= 1;
+        self.re[k] = self.re[self.len];
+        self.im[k] = self.im[self.len];
+    }
+
+    /// Removes and returns the hint nearest to the real value `x` (distance in the complex
+    /// plane).
+    fn take_nearest(&mut self, x: T) -> Option<(T, T)> {
+        let mut best = None;
+        let mut dmin = T::MAX;
+        for k in 0..self.len {
+            let dr = self.re[k] - x;
+            let d = dr * dr + self.im[k] * self.im[k];
+            if d < dmin {
+                dmin = d;
+                best = Some(k);
+            }
+        }
+        let k = best?;
+        let out = (self.re[k], self.im[k]);
+        self.remove(k);
+        Some(out)
+    }
+
+    /// Removes the hint matching the deflated eigenvalue `re + i |im|`, if one lies within
+    /// `1e-3 (|l| + norm eps)` of it (a later shift at it would be wasted).
+    fn consume(&mut self, re: T, im: T, norm: T) {
+        let im = im.abs();
+        let tol = c::<T>(1e-3) * ((re * re + im * im).sqrt() + norm * T::EPSILON);
+        for k in 0..self.len {
+            if (self.re[k] - re).abs() <= tol && (self.im[k] - im).abs() <= tol {
+                self.remove(k);
+                return;
+            }
+        }
+    }
+}
+
 /// The QR iteration did not converge within its budget.
 pub(crate) struct NoConvergence;
 
@@ -128,12 +191,18 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
 /// `(H - l)(H + l) = H^2 - l^2`, which cannot tell `l` from `-l`. Measured on the IMM
 /// Hamiltonian: 16 -> 14 sweeps. Without it (the closed-loop matrices), both eigenvalues
 /// of the `2 x 2` are used, which there deflates real pairs together and is cheaper.
+///
+/// `hints` (approximate eigenvalues, e.g. of the previous control tick's Hamiltonian, see
+/// [`Hints`]) replace the first shift of each deflation window by the unused hint nearest to
+/// the window's last diagonal entry; a deflated eigenvalue uses up the hint it matches. Shifts
+/// change only the speed of the iteration, not its result or its backward stability.
 pub(crate) fn hqr<T: Real, const K: usize>(
     h: &mut Sq<T, K>,
     z: &mut Sq<T, K>,
     full: bool,
     paired: bool,
     max_iter: u16,
+    hints: &mut Hints<T, K>,
 ) -> Result<Eigs<T, K>, NoConvergence> {
     let n = K;
     let mut eig = Eigs { re: [T::zero(); K], im: [T::zero(); K] };
@@ -176,6 +245,7 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                 h[e][e] = x + t;
                 eig.re[e] = h[e][e];
                 eig.im[e] = zero;
+                hints.consume(eig.re[e], zero, norm);
                 if cols == e + 1 && !(eig.re[e] < zero) {
                     cols = e;
                 }
@@ -238,6 +308,10 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                     eig.im[na] = zz;
                     eig.im[e] = -zz;
                 }
+                hints.consume(eig.re[na], eig.im[na], norm);
+                if eig.im[na] == zero {
+                    hints.consume(eig.re[e], zero, norm);
+                }
                 if cols == e + 1 && !(eig.re[na] < zero) && !(eig.re[e] < zero) {
                     cols = na;
                 }
@@ -247,7 +321,13 @@ pub(crate) fn hqr<T: Real, const K: usize>(
             if itn == 0 {
                 return Err(NoConvergence);
             }
-            if paired && its != 10 && its != 20 {
+            let hinted = if its == 0 { hints.take_nearest(x + t) } else { None };
+            if let Some((re, im)) = hinted {
+                // A double shift at the hint (its conjugate pair, or twice if real).
+                x = re - t;
+                y = x;
+                w = -(im * im);
+            } else if paired && its != 10 && its != 20 {
                 // Real eigenvalues of the trailing 2 x 2: both shifts at the one closer to
                 // `h[e][e]` (see `paired` above).
                 let p = (y - x) * c::<T>(0.5);
@@ -409,5 +489,5 @@ pub(crate) fn eigenvalues<T: Real, const N: usize>(
     }
     let mut z: Sq<T, N> = [[T::zero(); N]; N];
     hessenberg(&mut h, &mut z, false);
-    hqr(&mut h, &mut z, false, false, max_iter)
+    hqr(&mut h, &mut z, false, false, max_iter, &mut Hints::none())
 }

@@ -3,16 +3,17 @@
 //! Consecutive control ticks solve nearly the same Riccati equation. [`refine_care`] starts
 //! from the previous tick's `X` but still factorises a new Lyapunov operator (the Newton step,
 //! `N(N+1)/2`-square LU) and certifies the closed loop from scratch. A [`Refiner`] also keeps
-//! what that work produced: the balancing, the LU factorisation of the last Lyapunov operator
-//! and its Lyapunov matrix `P`. A call then costs substitutions and residuals only, as long
-//! as the operating point stays near the one of the stored factorisation.
+//! what that work produced: the balancing, the inverse of the last Lyapunov operator (from its
+//! LU factorisation) and its Lyapunov matrix `P`. A call then costs matrix-vector products and
+//! residuals only, as long as the operating point stays near the one of the stored
+//! factorisation.
 //!
 //! # Algorithm ([`Refiner::refine`])
 //! 1. Validate the data as [`solve_care`] does; scale it with the stored power-of-two
 //!    balancing `D` (an exact similarity, whatever data it was chosen for).
 //! 2. Chord (simplified Newton) steps from the stored `X`: solve
-//!    `Ac0^T D + D Ac0 = -R(X)` with the stored factorisation (`Ac0` the closed loop at the last
-//!    factorisation), `X <- X + D`, each kept only if the relative residual falls. The chord
+//!    `Ac0^T D + D Ac0 = -R(X)` with the stored inverse operator (`Ac0` the closed loop at the
+//!    last factorisation), `X <- X + D`, each kept only if the relative residual falls. The chord
 //!    iteration converges linearly with a factor `theta` about `||Ac - Ac0||` times the
 //!    conditioning of the Lyapunov operator; it stops once the residual is at most
 //!    `residual_tol / 64` ([`CHORD_TARGET_FRACTION`]), the correction is below
@@ -70,12 +71,14 @@ pub enum RefineKind {
     Cold,
 }
 
-/// The stored state: balancing, balanced `X`, LU factorisation and Lyapunov matrix.
+/// The stored state: balancing, balanced `X`, inverse Lyapunov operator and Lyapunov matrix.
 #[derive(Clone, Copy, Debug)]
 struct State<T, const N: usize, const MM: usize> {
     d: SVector<T, N>,
     xb: SMatrix<T, N, N>,
-    lu: LyapLu<T, MM>,
+    /// The inverse of the packed Lyapunov operator `Y -> Ac0^T Y + Y Ac0` at the last
+    /// factorisation (from its LU, one solve per column): a chord step is one product.
+    linv: [[T; MM]; MM],
     cert: Certificate<T, N>,
     /// Unit eigenvector of the smallest eigenvalue of the last `X` (for `min_eig_x`).
     v_min: SVector<T, N>,
@@ -84,8 +87,9 @@ struct State<T, const N: usize, const MM: usize> {
 /// Warm-started Riccati refinement that keeps its factorisation between calls (see the
 /// [module documentation](self)). `MM` must be [`lyapunov_unknowns`]`(N)`.
 ///
-/// Memory: two `MM x MM` arrays and a few `N x N` ones (1.7 KiB for `f64`, `N = 4`; 21 KiB
-/// for `N = 8`). No allocation.
+/// Memory: one `MM x MM` array and a few `N x N` ones (1,136 bytes for `f64` at `N = 4`,
+/// 11,536 at `N = 8`; `size_of` is printed by the tracker's `memory_footprint` test). No
+/// allocation; a refresh uses an LU factorisation on the stack.
 #[derive(Clone, Copy, Debug)]
 pub struct Refiner<T, const N: usize, const MM: usize> {
     state: Option<State<T, N, MM>>,
@@ -171,8 +175,9 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
         let neg_eye = -SMatrix::<T, N, N>::identity();
         let [_, p] = lu.factor_solve::<N, 2>(&ac, [&zero, &neg_eye])?;
         hurwitz_certificate(&ac, &p)?;
+        let linv = inverse_operator::<T, N, MM>(&lu)?;
         let v_min = SVector::<T, N>::repeat(T::one()).normalize();
-        Some(Self { d: bal.d, xb, lu, cert: Certificate { p }, v_min })
+        Some(Self { d: bal.d, xb, linv, cert: Certificate { p }, v_min })
     }
 
     /// Steps 1-4 of the module documentation; `None` sends the caller to the cold solve. The
@@ -206,7 +211,7 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
             if res.rel <= target {
                 break;
             }
-            let Some([dx]) = self.lu.solve::<N, 1>([&(-res.r)]) else {
+            let Some(dx) = apply::<T, N, MM>(&self.linv, &(-res.r)) else {
                 break;
             };
             let Some(rn) = step(&bal, &mut xb, &dx, &res) else {
@@ -254,10 +259,10 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
         Some((sol, kind))
     }
 
-    /// Factorises the operator at the current `xb` (the stored LU is replaced), takes the
+    /// Factorises the operator at the current `xb` (the stored inverse is replaced), takes the
     /// guarded Newton step it gives and returns the new Lyapunov certificate. `None` if the
-    /// factorisation or the certificate fails (the stored LU is then unusable, but the caller
-    /// drops the state on `None`).
+    /// factorisation or the certificate fails (the stored inverse is then unusable, but the
+    /// caller drops the state on `None`).
     fn refresh(
         &mut self,
         bal: &Balanced<T, N>,
@@ -267,8 +272,10 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
     ) -> Option<Certificate<T, N>> {
         let ac = bal.a - bal.s * *xb;
         let neg_eye = -SMatrix::<T, N, N>::identity();
-        let [dx, p] = self.lu.factor_solve::<N, 2>(&ac, [&(-res.r), &neg_eye])?;
+        let mut lu = LyapLu::<T, MM>::new();
+        let [dx, p] = lu.factor_solve::<N, 2>(&ac, [&(-res.r), &neg_eye])?;
         hurwitz_certificate(&ac, &p)?;
+        self.linv = inverse_operator::<T, N, MM>(&lu)?;
         if let Some(rn) = step(bal, xb, &dx, res) {
             *res = rn;
             *kept += 1;
@@ -294,4 +301,70 @@ fn step<T: Real, const N: usize>(
     }
     *xb = xn;
     Some(rn)
+}
+
+/// The upper triangle of a symmetric matrix, row by row (the packed coordinates of `linv`).
+fn pack_upper<T: Real, const N: usize, const MM: usize>(m: &SMatrix<T, N, N>) -> [T; MM] {
+    let mut v = [T::zero(); MM];
+    let mut k = 0;
+    for i in 0..N {
+        for j in i..N {
+            v[k.min(MM - 1)] = m[(i, j)];
+            k += 1;
+        }
+    }
+    v
+}
+
+/// The symmetric matrix of packed coordinates `v` (inverse of [`pack_upper`]).
+fn unpack_upper<T: Real, const N: usize, const MM: usize>(v: &[T; MM]) -> SMatrix<T, N, N> {
+    let mut m = SMatrix::<T, N, N>::zeros();
+    let mut k = 0;
+    for i in 0..N {
+        for j in i..N {
+            let e = v[k.min(MM - 1)];
+            m[(i, j)] = e;
+            m[(j, i)] = e;
+            k += 1;
+        }
+    }
+    m
+}
+
+/// The inverse of the packed Lyapunov operator factorised in `lu`: column `k` solves the
+/// equation whose right-hand side has packed coordinate `k` equal to 1. Its accuracy is
+/// that of the LU solves (a chord step needs no more: it is guarded and iterated). `None`
+/// if a solution is not finite.
+fn inverse_operator<T: Real, const N: usize, const MM: usize>(
+    lu: &LyapLu<T, MM>,
+) -> Option<[[T; MM]; MM]> {
+    let mut linv = [[T::zero(); MM]; MM];
+    for k in 0..MM {
+        let mut e = [T::zero(); MM];
+        e[k] = T::one();
+        let [y] = lu.solve::<N, 1>([&unpack_upper::<T, N, MM>(&e)])?;
+        let col = pack_upper::<T, N, MM>(&y);
+        for (row, &v) in linv.iter_mut().zip(col.iter()) {
+            row[k] = v;
+        }
+    }
+    Some(linv)
+}
+
+/// The solution `D` of `Ac0^T D + D Ac0 = C` by the stored inverse. `None` if not finite.
+fn apply<T: Real, const N: usize, const MM: usize>(
+    linv: &[[T; MM]; MM],
+    c: &SMatrix<T, N, N>,
+) -> Option<SMatrix<T, N, N>> {
+    let b = pack_upper::<T, N, MM>(c);
+    let mut out = [T::zero(); MM];
+    for (o, row) in out.iter_mut().zip(linv.iter()) {
+        let mut acc = T::zero();
+        for (&l, &v) in row.iter().zip(b.iter()) {
+            acc += l * v;
+        }
+        *o = acc;
+    }
+    let d = unpack_upper::<T, N, MM>(&out);
+    if all_finite(&d) { Some(d) } else { None }
 }
