@@ -53,6 +53,18 @@
 //! `Options::closed_loop_eigenvalues = false`, the certified bound on their real parts
 //! reported instead), else the eigenvalue test.
 //!
+//! # Control ticks: the same solves, cheaper
+//! Consecutive ticks solve nearly the same equation. Two entry points use that without
+//! changing what is computed or checked:
+//! - [`solve_care_hinted`]: the cold solve above, with the previous tick's eigenvalues `+-l` as
+//!   the first QR shift of each deflation window (14 -> 9 Francis sweeps on the IMM design) and
+//!   its eigenvector of `min eig X` as the start of a certified Rayleigh-quotient computation
+//!   of `min_eig_x` (the every-tick policies of the controller);
+//! - [`Refiner`] (module `warm`): the warm start with memory, chord steps on the Lyapunov
+//!   operator kept from an earlier tick (its inverse), refreshed by a Newton step when they
+//!   converge too slowly, the closed loop certified by the kept Lyapunov matrix (the
+//!   controller's warm policy).
+//!
 //! # Accuracy
 //! The Schur form is backward stable; the eigenvector basis loses accuracy in proportion to the
 //! conditioning of the stable eigenvalues (close or defective ones), which the Newton steps then
@@ -71,7 +83,7 @@
 //! # Workspace
 //! Everything lives on the stack: two `2N x 2N` arrays for the Schur form, `N x N` matrices, and
 //! the two `N(N+1)/2`-square LU factors of the Lyapunov operator (10 x 10 at `N = 4`, 36 x 36 at
-//! `N = 8`).
+//! `N = 8`). A [`Refiner`] keeps one `N(N+1)/2`-square array between calls.
 
 mod eigvec;
 mod error;
@@ -81,7 +93,7 @@ mod options;
 mod rho;
 mod schur;
 mod symeig;
-mod warm;
+pub mod warm;
 pub use error::RiccatiError;
 pub use options::{Diagnostics, Options, RhoBracket, Solution};
 pub use rho::{hinf_quadratic, lqr_quadratic, min_rho};

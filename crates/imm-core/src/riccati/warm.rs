@@ -1,6 +1,6 @@
 //! Warm-started refinement with memory: the control-tick form of [`refine_care`](super::refine_care).
 //!
-//! Consecutive control ticks solve nearly the same Riccati equation. [`refine_care`] starts
+//! Consecutive control ticks solve nearly the same Riccati equation. [`refine_care`](super::refine_care) starts
 //! from the previous tick's `X` but still factorises a new Lyapunov operator (the Newton step,
 //! `N(N+1)/2`-square LU) and certifies the closed loop from scratch. A [`Refiner`] also keeps
 //! what that work produced: the balancing, the inverse of the last Lyapunov operator (from its
@@ -21,7 +21,7 @@
 //! 3. Refresh: if the target was not reached or the measured contraction (ratio of successive
 //!    residuals) exceeds [`CHORD_REFRESH`], the operator is factorised again at the current `X`
 //!    and a full (guarded) Newton step taken with it; the new factorisation, with a new `P`
-//!    (the same [`hurwitz_certificate`](super::newton) test as the warm start), replaces the
+//!    (the same `newton::hurwitz_certificate` test as the warm start), replaces the
 //!    stored one.
 //! 4. Acceptance as in [`solve_care`]: residual `<= residual_tol`, and `A - S X` Hurwitz,
 //!    proven by the stored `P` (`(A - S X)^T P + P (A - S X) = -(I - E)` with
