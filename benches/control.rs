@@ -2,8 +2,12 @@
 //!
 //! - `tick/every_tick_f64`, `tick/every_tick_f32`: Jacobian + cold Riccati solve (25) + gain +
 //!   law, at a representative state of vd1 (100 mm/s, mid-stroke), perturbed per iteration so
-//!   that no solve is a repeat of the previous one;
-//! - `tick/warm_f64`: the same with Newton-Kleinman refinement from the previous tick's H;
+//!   that no solve is a repeat of the previous one (the solve is hinted by the previous tick's
+//!   eigenvalues, as in the controller; the perturbations stay below 6.3e-3 rad/s, 63 Pa,
+//!   6.3e-6 m and 6.3e-5 m/s, so `closed_loop/vd1_every_tick`, on the real trajectory, is the
+//!   figure to judge the hints by);
+//! - `tick/warm_f64`: the same with the warm policy (`riccati::Refiner` from the previous
+//!   tick's H and the kept Lyapunov operator);
 //! - `tick/frozen_f64`: the law with the design-point gain (no solve);
 //! - `tick/estimating_f64`, `tick/estimating_f32`: the estimating tracker (RK4 step of the
 //!   5-state model, Kalman correction, flat reference with the load estimate, law);

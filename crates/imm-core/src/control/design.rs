@@ -9,16 +9,18 @@ use nalgebra::SVector;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum GainPolicy {
     /// Re-solve eq. (25) every tick at the current operating point (measured x, previous u):
-    /// the paper's method.
+    /// the paper's method. Each solve is cold; the previous tick's eigenvalues serve as QR
+    /// shifts ([`crate::riccati::solve_care_hinted`]), which changes its cost, not its result.
     EveryTick,
     /// Re-solve every `k` ticks (cold start), reuse the gain in between.
     EveryK {
         /// Solve period in ticks (>= 1).
         k: u32,
     },
-    /// Every tick, one Newton-Kleinman step from the previous tick's solution (warm start,
-    /// falling back to a cold solve if that fails); converges to the every-tick gain at a
-    /// fraction of the cost.
+    /// Every tick, refinement from the previous tick's solution with the Lyapunov operator
+    /// kept from an earlier tick ([`crate::riccati::Refiner`]: chord steps, a Newton step when
+    /// they slow down, a cold solve on the first tick or if that fails); converges to the
+    /// every-tick gain at a fraction of the cost.
     Warm,
     /// The gain of the design point, never re-solved.
     Frozen,
