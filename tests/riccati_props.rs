@@ -2,8 +2,8 @@
 //! never a panic, in `f64` and `f32`.
 
 use imm_control::core::riccati::{
-    Options, RiccatiError, SolveHints, hinf_quadratic, lqr_quadratic, refine_care, solve_care,
-    solve_care_hinted,
+    Options, Refiner, RiccatiError, SolveHints, hinf_quadratic, lqr_quadratic, refine_care,
+    solve_care, solve_care_hinted,
 };
 use nalgebra::SMatrix;
 use proptest::prelude::*;
@@ -55,7 +55,12 @@ fn mat<const N: usize>(v: &[f64]) -> SMatrix<f64, N, N> {
     SMatrix::from_fn(|i, j| v[i * N + j])
 }
 
-fn check<const N: usize, const M: usize>(av: &[f64], bv: &[f64], cv: &[f64], rho: f64) {
+fn check<const N: usize, const M: usize, const MM: usize>(
+    av: &[f64],
+    bv: &[f64],
+    cv: &[f64],
+    rho: f64,
+) {
     let a = mat::<N>(av);
     let b = SMatrix::<f64, N, M>::from_fn(|i, j| bv[i * M + j]);
     let c = mat::<N>(cv);
@@ -92,6 +97,15 @@ fn check<const N: usize, const M: usize>(av: &[f64], bv: &[f64], cv: &[f64], rho
             verify(&a2, &s, &q, &h.x, RESIDUAL_F64);
         }
     }
+    // A warm start with memory along small and large changes of A: every X it returns is
+    // verified independently.
+    let mut refiner = Refiner::<f64, N, MM>::new();
+    for f in [1.0, 1.001, 1.0005, 1.01, 0.5, 1.0, -1.0] {
+        let af = a * f;
+        if let Ok(w) = refiner.refine(&af, &s, &q, &o) {
+            verify(&af, &s, &q, &w.x, RESIDUAL_F64);
+        }
+    }
     // f32: verified in f64 with the f32 tolerance.
     let (a32, s32, q32) = (a.cast::<f32>(), s.cast::<f32>(), q.cast::<f32>());
     if let Ok(sol) = solve_care(&a32, &s32, &q32, &Options::default()) {
@@ -106,9 +120,15 @@ fn garbage<const N: usize>(v: &[f64]) {
     let o = Options::default();
     let mut hints = SolveHints::<f64, N>::new();
     hints.eigenvalues = Some([nalgebra::Complex::new(v[0], v[N - 1]); N]);
+    let mut refiner = Refiner::<f64, N, 36>::new();
     for (aa, ss, qq) in [(a, s, q), (a, -s, q), (a, s, -q), (a, a, q), (SMatrix::zeros(), s, q)] {
         if let Ok(sol) = solve_care_hinted(&aa, &ss, &qq, &mut hints, &o) {
             assert!(sol.diagnostics.residual <= o.residual_tol);
+        }
+        // (`MM = 36` fits only N = 8; other sizes must get the named error, never a panic.)
+        match refiner.refine(&aa, &ss, &qq, &o) {
+            Ok(sol) => assert!(N == 8 && sol.diagnostics.residual <= o.residual_tol),
+            Err(e) => assert!(N == 8 || e == RiccatiError::UnsupportedDimension, "{e:?}"),
         }
         if let Ok(sol) = solve_care(&aa, &ss, &qq, &o) {
             assert!(
@@ -142,25 +162,25 @@ proptest! {
     #[test]
     fn random_n4_m1(av in prop::collection::vec(-3.0..3.0f64, 16), bv in prop::collection::vec(-2.0..2.0f64, 4),
                     cv in prop::collection::vec(-1.0..1.0f64, 16), rho in 0.05..20.0f64) {
-        check::<4, 1>(&av, &bv, &cv, rho);
+        check::<4, 1, 10>(&av, &bv, &cv, rho);
     }
 
     #[test]
     fn random_n2_m1(av in prop::collection::vec(-3.0..3.0f64, 4), bv in prop::collection::vec(-2.0..2.0f64, 2),
                     cv in prop::collection::vec(-1.0..1.0f64, 4), rho in 0.05..20.0f64) {
-        check::<2, 1>(&av, &bv, &cv, rho);
+        check::<2, 1, 3>(&av, &bv, &cv, rho);
     }
 
     #[test]
     fn random_n6_m2(av in prop::collection::vec(-3.0..3.0f64, 36), bv in prop::collection::vec(-2.0..2.0f64, 12),
                     cv in prop::collection::vec(-1.0..1.0f64, 36), rho in 0.05..20.0f64) {
-        check::<6, 2>(&av, &bv, &cv, rho);
+        check::<6, 2, 21>(&av, &bv, &cv, rho);
     }
 
     #[test]
     fn random_n8_m3(av in prop::collection::vec(-3.0..3.0f64, 64), bv in prop::collection::vec(-2.0..2.0f64, 24),
                     cv in prop::collection::vec(-1.0..1.0f64, 64), rho in 0.05..20.0f64) {
-        check::<8, 3>(&av, &bv, &cv, rho);
+        check::<8, 3, 36>(&av, &bv, &cv, rho);
     }
 
     #[test]
