@@ -136,30 +136,41 @@ fn warm_start_from_non_stabilising_x0_falls_back() {
     assert!(rel_err(&w.x, &cold.x) < 1e-12);
 }
 
+/// The scaled IMM design's `(A, S)` at fraction `t` of a stroke from (20 rad/s, 1 MPa, 10 mm,
+/// 50 mm/s) towards (60 rad/s, 4 MPa, 110 mm, 150 mm/s): consecutive `t` are consecutive
+/// control ticks' operating points.
+fn stroke_problem(t: f64) -> (SMatrix<f64, 4, 4>, SMatrix<f64, 4, 4>) {
+    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+    let x = SVector::from([20.0 + 40.0 * t, 1e6 + 3e6 * t, 0.01 + 0.1 * t, 0.05 + 0.1 * t]);
+    let lin = StateScaling::<f64, 4>::imm_default().scale_linearization(&plant.jacobian(&x));
+    let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+    (lin.a, s)
+}
+
+/// The default design's `Qs`.
+fn design_q() -> SMatrix<f64, 4, 4> {
+    SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]))
+}
+
 /// Without the closed-loop eigenvalues (the controller's warm tick), a warm start reports the
 /// Lyapunov certificate's bound instead: NaN eigenvalues, and a `max_re_closed_loop` that is
 /// negative and at least the true largest real part; `X` is the same as with them.
 #[test]
 fn warm_start_without_eigenvalues_reports_a_certified_bound() {
-    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
-    let scaling = StateScaling::<f64, 4>::imm_default();
-    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let q = design_q();
     let with = Options { max_refinement_steps: 1, ..Options::default() };
     let without = Options { closed_loop_eigenvalues: false, ..with };
     let mut x_prev = None;
     // Consecutive operating points along a stroke, as consecutive control ticks see them.
     // (Steps of 0.5 % of the range; an operating point far from X0's needs the cold fallback.)
     for k in 0..40 {
-        let t = f64::from(k) / 200.0;
-        let x = SVector::from([20.0 + 40.0 * t, 1e6 + 3e6 * t, 0.01 + 0.1 * t, 0.05 + 0.1 * t]);
-        let lin = scaling.scale_linearization(&plant.jacobian(&x));
-        let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+        let (am, s) = stroke_problem(f64::from(k) / 200.0);
         let Some(x0) = x_prev else {
-            x_prev = Some(solve_care(&lin.a, &s, &q, &with).unwrap().x);
+            x_prev = Some(solve_care(&am, &s, &q, &with).unwrap().x);
             continue;
         };
-        let a = refine_care(&lin.a, &s, &q, &x0, &with).unwrap();
-        let b = refine_care(&lin.a, &s, &q, &x0, &without).unwrap();
+        let a = refine_care(&am, &s, &q, &x0, &with).unwrap();
+        let b = refine_care(&am, &s, &q, &x0, &without).unwrap();
         assert_eq!(a.x, b.x);
         // A warm start, not the cold fallback (which would report an rcond below 1).
         assert_eq!(b.diagnostics.rcond_x1, 1.0);
@@ -177,17 +188,10 @@ fn warm_start_without_eigenvalues_reports_a_certified_bound() {
 #[test]
 fn refiner_tracks_cold_solutions_along_a_stroke() {
     use imm_control::core::riccati::{RefineKind, Refiner, lyapunov_unknowns};
-    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
-    let scaling = StateScaling::<f64, 4>::imm_default();
-    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let q = design_q();
     let o = Options::default();
     let lean = Options { closed_loop_eigenvalues: false, ..o };
-    let problem = |t: f64| {
-        let x = SVector::from([20.0 + 40.0 * t, 1e6 + 3e6 * t, 0.01 + 0.1 * t, 0.05 + 0.1 * t]);
-        let lin = scaling.scale_linearization(&plant.jacobian(&x));
-        let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
-        (lin.a, s)
-    };
+    let problem = stroke_problem;
     let mut r = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
     assert!(!r.is_warm());
     let mut kinds = [0usize; 3];
@@ -243,19 +247,15 @@ const REFINER_FORWARD: f64 = 3e-9;
 #[test]
 fn hinted_solves_match_cold_solves() {
     use imm_control::core::riccati::{SolveHints, solve_care_hinted};
-    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
-    let scaling = StateScaling::<f64, 4>::imm_default();
-    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let q = design_q();
     let o = Options { max_refinement_steps: 1, ..Options::default() };
     let mut hints = SolveHints::<f64, 4>::new();
     let mut worst = 0.0f64;
     for k in 0..120 {
         let t = if k < 100 { f64::from(k) / 2000.0 } else { 0.6 - f64::from(k) / 1000.0 };
-        let x = SVector::from([20.0 + 40.0 * t, 1e6 + 3e6 * t, 0.01 + 0.1 * t, 0.05 + 0.1 * t]);
-        let lin = scaling.scale_linearization(&plant.jacobian(&x));
-        let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
-        let got = solve_care_hinted(&lin.a, &s, &q, &mut hints, &o).unwrap();
-        let cold = solve_care(&lin.a, &s, &q, &o).unwrap();
+        let (a, s) = stroke_problem(t);
+        let got = solve_care_hinted(&a, &s, &q, &mut hints, &o).unwrap();
+        let cold = solve_care(&a, &s, &q, &o).unwrap();
         worst = worst.max(rel_err(&got.x, &cold.x));
         assert!(rel_err(&got.x, &cold.x) <= HINTED_FORWARD, "{k}: {}", rel_err(&got.x, &cold.x));
         let (mg, mc) = (got.diagnostics.min_eig_x, cold.diagnostics.min_eig_x);

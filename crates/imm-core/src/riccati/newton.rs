@@ -533,6 +533,20 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
     Ok(kept)
 }
 
+/// The partial-pivoting choice for column `col`: the row `>= col` with the largest `|a[(r, col)]|`
+/// and that magnitude.
+pub(crate) fn pivot<T: Real, const N: usize>(a: &SMatrix<T, N, N>, col: usize) -> (usize, T) {
+    let mut p = col;
+    let mut pv = a[(col, col)].abs();
+    for r in col + 1..N {
+        if a[(r, col)].abs() > pv {
+            pv = a[(r, col)].abs();
+            p = r;
+        }
+    }
+    (p, pv)
+}
+
 /// Inverse by LU with partial pivoting. `None` if a pivot is zero or the result not finite.
 pub(crate) fn inverse<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> Option<SMatrix<T, N, N>> {
     let mut a = *m;
@@ -541,14 +555,7 @@ pub(crate) fn inverse<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> Option<S
         *p = i;
     }
     for col in 0..N {
-        let mut p = col;
-        let mut pv = a[(col, col)].abs();
-        for r in col + 1..N {
-            if a[(r, col)].abs() > pv {
-                pv = a[(r, col)].abs();
-                p = r;
-            }
-        }
+        let (p, pv) = pivot(&a, col);
         if !(pv > T::zero()) {
             return None;
         }

@@ -10,7 +10,7 @@
 //! respect to `||X||_2` (`tests` check `100 N eps ||X||_F` against the nonsymmetric QR).
 //! Cost for `N = 4`: about 1.8k instructions, against 5k for the nonsymmetric QR it replaces.
 
-use super::newton::cholesky_pd;
+use super::newton::{cholesky_pd, pivot};
 use super::schur::hessenberg;
 use super::schur::{NoConvergence, Sq};
 use crate::scalar::Real;
@@ -108,14 +108,7 @@ pub(crate) fn inverse_step<T: Real, const N: usize>(
     let tiny = x.norm() * T::EPSILON;
     let mut b = *v;
     for col in 0..N {
-        let mut p = col;
-        let mut pv = a[(col, col)].abs();
-        for r in col + 1..N {
-            if a[(r, col)].abs() > pv {
-                pv = a[(r, col)].abs();
-                p = r;
-            }
-        }
+        let (p, pv) = pivot(&a, col);
         if p != col {
             a.swap_rows(p, col);
             b.swap_rows(p, col);
