@@ -249,7 +249,7 @@ fn hinted_solves_match_cold_solves() {
     use imm_control::core::riccati::{SolveHints, solve_care_hinted};
     let q = design_q();
     let o = Options { max_refinement_steps: 1, ..Options::default() };
-    let mut hints = SolveHints::<f64, 4>::new();
+    let mut hints = SolveHints::<f64, 4, 10>::new();
     let mut worst = 0.0f64;
     for k in 0..120 {
         let t = if k < 100 { f64::from(k) / 2000.0 } else { 0.6 - f64::from(k) / 1000.0 };
@@ -266,11 +266,15 @@ fn hinted_solves_match_cold_solves() {
     // Hints from an unrelated problem only cost time.
     let (a, b) = imm_scaled();
     let s = hinf_quadratic(&b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
-    let mut wrong = SolveHints::<f64, 4>::new();
+    let mut wrong = SolveHints::<f64, 4, 10>::new();
     wrong.eigenvalues = Some([nalgebra::Complex::new(1e6, 3.0); 4]);
     wrong.v_min = SVector::from([0.0, 0.0, 0.0, 1.0]);
     let got = solve_care_hinted(&a, &s, &q, &mut wrong, &o).unwrap();
     assert!(rel_err(&got.x, &solve_care(&a, &s, &q, &o).unwrap().x) <= HINTED_FORWARD);
+    // A wrong third parameter is refused.
+    let mut bad = SolveHints::<f64, 4, 11>::new();
+    let err = solve_care_hinted(&a, &s, &q, &mut bad, &o).unwrap_err();
+    assert_eq!(err, RiccatiError::UnsupportedDimension);
 }
 
 /// Hinted and plain cold solves differ only by the rounding of different QR shifts, which the

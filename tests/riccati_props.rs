@@ -90,7 +90,7 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     let s = hinf_quadratic(&b, 1.0, rho, &SMatrix::<f64, N, N>::identity()).unwrap();
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
         verify(&a, &s, &q, &sol.x, RESIDUAL_F64);
-        let mut hints = SolveHints::new();
+        let mut hints = SolveHints::<f64, N, MM>::new();
         hints.eigenvalues = Some(sol.diagnostics.stable_eigenvalues);
         let a2 = a * 1.001;
         if let Ok(h) = solve_care_hinted(&a2, &s, &q, &mut hints, &o) {
@@ -113,22 +113,20 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     }
 }
 
-fn garbage<const N: usize>(v: &[f64]) {
+fn garbage<const N: usize, const MM: usize>(v: &[f64]) {
     let a = mat::<N>(v);
     let s = a * a.transpose();
     let q = a.transpose() * a;
     let o = Options::default();
-    let mut hints = SolveHints::<f64, N>::new();
+    let mut hints = SolveHints::<f64, N, MM>::new();
     hints.eigenvalues = Some([nalgebra::Complex::new(v[0], v[N - 1]); N]);
-    let mut refiner = Refiner::<f64, N, 36>::new();
+    let mut refiner = Refiner::<f64, N, MM>::new();
     for (aa, ss, qq) in [(a, s, q), (a, -s, q), (a, s, -q), (a, a, q), (SMatrix::zeros(), s, q)] {
         if let Ok(sol) = solve_care_hinted(&aa, &ss, &qq, &mut hints, &o) {
             assert!(sol.diagnostics.residual <= o.residual_tol);
         }
-        // (`MM = 36` fits only N = 8; other sizes must get the named error, never a panic.)
-        match refiner.refine(&aa, &ss, &qq, &o) {
-            Ok(sol) => assert!(N == 8 && sol.diagnostics.residual <= o.residual_tol),
-            Err(e) => assert!(N == 8 || e == RiccatiError::UnsupportedDimension, "{e:?}"),
+        if let Ok(sol) = refiner.refine(&aa, &ss, &qq, &o) {
+            assert!(sol.diagnostics.residual <= o.residual_tol);
         }
         if let Ok(sol) = solve_care(&aa, &ss, &qq, &o) {
             assert!(
@@ -185,12 +183,12 @@ proptest! {
 
     #[test]
     fn garbage_never_panics_n3(v in prop::collection::vec(scalar(), 9)) {
-        garbage::<3>(&v);
+        garbage::<3, 6>(&v);
     }
 
     #[test]
     fn garbage_never_panics_n8(v in prop::collection::vec(scalar(), 64)) {
-        garbage::<8>(&v);
+        garbage::<8, 36>(&v);
     }
 
     #[test]

@@ -43,7 +43,7 @@ pub struct RobustTracker<T> {
     refiner: Refiner<T, 4, { lyapunov_unknowns(4) }>,
     /// What the solving policies' last cold solve leaves for the next (QR shifts, the
     /// eigenvector of min eig H).
-    hints: SolveHints<T, 4>,
+    hints: SolveHints<T, 4, { lyapunov_unknowns(4) }>,
     schedule: GainSchedule<T>,
     u_prev: T,
     ticks: u64,

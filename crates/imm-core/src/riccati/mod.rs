@@ -88,6 +88,7 @@
 mod eigvec;
 mod error;
 mod hamiltonian;
+mod hinted;
 mod newton;
 mod options;
 mod rho;
@@ -95,6 +96,7 @@ mod schur;
 mod symeig;
 pub mod warm;
 pub use error::RiccatiError;
+pub use hinted::{SolveHints, solve_care_hinted};
 pub use options::{Diagnostics, Options, RhoBracket, Solution};
 pub use rho::{hinf_quadratic, lqr_quadratic, min_rho};
 pub use warm::{
@@ -166,112 +168,58 @@ pub fn solve_care<T: Real, const N: usize>(
     q: &SMatrix<T, N, N>,
     opts: &Options<T>,
 ) -> Result<Solution<T, N>, RiccatiError> {
-    solve(a, s, q, None, opts)
-}
-
-/// What a sequence of cold solves of nearby problems (control ticks) carries from one solve
-/// to the next to make it cheaper, not different: see [`solve_care_hinted`].
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SolveHints<T, const N: usize> {
-    /// Unit eigenvector of the smallest eigenvalue of the last `X`.
-    pub v_min: SVector<T, N>,
-    /// The last solve's stable eigenvalues (none before the first solve).
-    pub eigenvalues: Option<[Complex<T>; N]>,
-}
-
-impl<T: Real, const N: usize> SolveHints<T, N> {
-    /// No knowledge yet: the first hinted solve costs what [`solve_care`] does.
-    pub fn new() -> Self {
-        Self { v_min: SVector::<T, N>::repeat(T::one()).normalize(), eigenvalues: None }
-    }
-}
-
-impl<T: Real, const N: usize> Default for SolveHints<T, N> {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-/// [`solve_care`] for a sequence of nearby problems (control ticks): the same cold solve and
-/// the same result, made cheaper by what the previous solve left in `hints` (updated on
-/// success).
-///
-/// - Shifts: the first QR shift of each deflation window of the Hamiltonian's Schur form is
-///   the nearest of the previous stable eigenvalues `l` and their partners `-l` (instead of
-///   an eigenvalue of the trailing `2 x 2`), so that each eigenvalue converges in fewer
-///   sweeps. Shifts change the speed of the QR iteration only, not its backward stability.
-/// - `min_eig_x`: two Rayleigh-quotient steps from the previous eigenvector, certified by a
-///   Cholesky test to within `40 N eps ||X||_F`, else the tridiagonal QL iteration.
-///
-/// # Errors
-/// Those of [`solve_care`] (then `hints` is left as it was).
-pub fn solve_care_hinted<T: Real, const N: usize>(
-    a: &SMatrix<T, N, N>,
-    s: &SMatrix<T, N, N>,
-    q: &SMatrix<T, N, N>,
-    hints: &mut SolveHints<T, N>,
-    opts: &Options<T>,
-) -> Result<Solution<T, N>, RiccatiError> {
-    let mut v = hints.v_min;
-    let sol = solve(a, s, q, Some((&mut v, hints.eigenvalues.as_ref())), opts)?;
-    hints.v_min = v;
-    let e = sol.diagnostics.stable_eigenvalues;
-    hints.eigenvalues =
-        if e.iter().all(|z| z.re.finite() && z.im.finite()) { Some(e) } else { None };
-    Ok(sol)
-}
-
-/// The previous eigenvector and stable eigenvalues of a hinted solve.
-type Hinted<'a, T, const N: usize> = (&'a mut SVector<T, N>, Option<&'a [Complex<T>; N]>);
-
-fn solve<T: Real, const N: usize>(
-    a: &SMatrix<T, N, N>,
-    s: &SMatrix<T, N, N>,
-    q: &SMatrix<T, N, N>,
-    hinted: Option<Hinted<'_, T, N>>,
-    opts: &Options<T>,
-) -> Result<Solution<T, N>, RiccatiError> {
     let (s, q) = validate(a, s, q, opts)?;
+    let bal = hamiltonian::balance(a, &s, &q);
+    let (xb, rcond, eig) = eigen_solution(&bal, None, opts)?;
+    let steps = opts.max_refinement_steps;
+    finish(&q, &bal, xb, steps, rcond, Some(eig), false, opts)
+}
+
+/// Steps 3-6 of [`solve_care`] on balanced data: the balanced `X` of the stable invariant
+/// subspace, the rcond of `X1` and the stable eigenvalues. `previous` (approximate
+/// eigenvalues, e.g. the previous tick's stable ones) gives the QR shifts `+-l` (see
+/// `schur::hqr`).
+#[allow(clippy::type_complexity)]
+fn eigen_solution<T: Real, const N: usize>(
+    bal: &Balanced<T, N>,
+    previous: Option<&[Complex<T>; N]>,
+    opts: &Options<T>,
+) -> Result<(SMatrix<T, N, N>, T, [Complex<T>; N]), RiccatiError> {
+    check_dim::<N>()?;
     // The Schur form works on exactly `2N x 2N` arrays: one monomorphised size per `N`.
     match N {
-        1 => cold::<T, N, 2>(a, &s, &q, hinted, opts),
-        2 => cold::<T, N, 4>(a, &s, &q, hinted, opts),
-        3 => cold::<T, N, 6>(a, &s, &q, hinted, opts),
-        4 => cold::<T, N, 8>(a, &s, &q, hinted, opts),
-        5 => cold::<T, N, 10>(a, &s, &q, hinted, opts),
-        6 => cold::<T, N, 12>(a, &s, &q, hinted, opts),
-        7 => cold::<T, N, 14>(a, &s, &q, hinted, opts),
-        _ => cold::<T, N, 16>(a, &s, &q, hinted, opts),
+        1 => eigen_k::<T, N, 2>(bal, previous, opts),
+        2 => eigen_k::<T, N, 4>(bal, previous, opts),
+        3 => eigen_k::<T, N, 6>(bal, previous, opts),
+        4 => eigen_k::<T, N, 8>(bal, previous, opts),
+        5 => eigen_k::<T, N, 10>(bal, previous, opts),
+        6 => eigen_k::<T, N, 12>(bal, previous, opts),
+        7 => eigen_k::<T, N, 14>(bal, previous, opts),
+        _ => eigen_k::<T, N, 16>(bal, previous, opts),
     }
 }
 
-/// Steps 2-8 of [`solve_care`] on validated `(A, S, Q)`, with `K = 2N`.
-fn cold<T: Real, const N: usize, const K: usize>(
-    a: &SMatrix<T, N, N>,
-    s: &SMatrix<T, N, N>,
-    q: &SMatrix<T, N, N>,
-    hinted: Option<Hinted<'_, T, N>>,
+/// [`eigen_solution`] with `K = 2N`.
+#[allow(clippy::type_complexity)]
+fn eigen_k<T: Real, const N: usize, const K: usize>(
+    bal: &Balanced<T, N>,
+    previous: Option<&[Complex<T>; N]>,
     opts: &Options<T>,
-) -> Result<Solution<T, N>, RiccatiError> {
+) -> Result<(SMatrix<T, N, N>, T, [Complex<T>; N]), RiccatiError> {
     if K != 2 * N {
         return Err(RiccatiError::UnsupportedDimension);
     }
-    let bal = hamiltonian::balance(a, s, q);
     let zero = T::zero();
     let mut h: Sq<T, K> = [[zero; K]; K];
     let mut z: Sq<T, K> = [[zero; K]; K];
     for (i, row) in z.iter_mut().enumerate() {
         row[i] = T::one();
     }
-    let hnorm = hamiltonian::build(&bal, &mut h);
+    let hnorm = hamiltonian::build(bal, &mut h);
     if !hnorm.finite() {
         return Err(RiccatiError::NonFinite);
     }
     schur::hessenberg(&mut h, &mut z, true);
-    let (v_min, previous) = match hinted {
-        Some((v, e)) => (Some(v), e),
-        None => (None, None),
-    };
     let mut shifts = schur::Hints::<T, K>::none();
     if let Some(e) = previous {
         // The Hamiltonian's spectrum is `+-l`: each previous stable `l` and its partner `-l`
@@ -304,8 +252,7 @@ fn cold<T: Real, const N: usize, const K: usize>(
     if !all_finite(&xb) {
         return Err(RiccatiError::NonFinite);
     }
-    let steps = opts.max_refinement_steps;
-    finish(q, &bal, xb, steps, rcond, Some(basis.eig), false, v_min, opts)
+    Ok((xb, rcond, basis.eig))
 }
 
 /// Refines a warm-start `x0` (e.g. the previous control tick's solution) by Newton-Kleinman.
@@ -339,7 +286,7 @@ pub fn refine_care<T: Real, const N: usize>(
     // `newton::hurwitz_certificate`), sharing the factorisation of the first Newton step, and
     // fails if it cannot.
     let steps = if opts.max_refinement_steps == 0 { 1 } else { opts.max_refinement_steps };
-    if let Ok(sol) = finish(&q_sym, &bal, xb, steps, T::one(), None, true, None, opts) {
+    if let Ok(sol) = finish(&q_sym, &bal, xb, steps, T::one(), None, true, opts) {
         return Ok(sol);
     }
     solve_care(a, &s_sym, &q_sym, opts)
@@ -355,7 +302,6 @@ fn finish<T: Real, const N: usize>(
     rcond: T,
     hamiltonian_eig: Option<[Complex<T>; N]>,
     certify: bool,
-    v_min: Option<&mut SVector<T, N>>,
     opts: &Options<T>,
 ) -> Result<Solution<T, N>, RiccatiError> {
     let mut res_b = residual(&bal.a, &bal.s, &bal.q, &xb);
@@ -374,7 +320,7 @@ fn finish<T: Real, const N: usize>(
     .map_err(|_| RiccatiError::NotStabilizing)?;
     let ac = bal.a - bal.s * xb;
     let bound = cert.as_ref().and_then(|c| c.max_re_bound(&ac));
-    accept(q, bal, &xb, &res_b, kept, rcond, hamiltonian_eig, bound, &ac, v_min, opts)
+    accept(q, bal, &xb, &res_b, kept, rcond, hamiltonian_eig, bound, &ac, None, opts)
 }
 
 /// Unbalancing and the acceptance checks (step 8) of a refined balanced `xb` with residual

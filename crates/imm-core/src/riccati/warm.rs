@@ -71,15 +71,124 @@ pub enum RefineKind {
     Cold,
 }
 
-/// The stored state: balancing, balanced `X`, inverse Lyapunov operator and Lyapunov matrix.
+/// When [`KeptOperator::chord`] stops: after `max_steps`, at a residual `<= target`, or at a
+/// correction `<= refine_tol ||X||_F`; a residual ratio above `refresh_ratio` (if any) asks
+/// for a refresh.
+pub(crate) struct ChordStop<T> {
+    pub max_steps: u8,
+    pub target: T,
+    pub refresh_ratio: Option<T>,
+    pub refine_tol: T,
+}
+
+/// A Lyapunov operator kept between solves: the balancing `D` it belongs to, the inverse of
+/// the packed operator `Y -> Ac0^T Y + Y Ac0` (from its LU, one solve per column: a chord step
+/// is one product) and its Lyapunov matrix `P` (a proven `P > 0`). Shared by [`Refiner`] and
+/// [`solve_care_hinted`](super::solve_care_hinted).
 #[derive(Clone, Copy, Debug)]
-struct State<T, const N: usize, const MM: usize> {
+pub(crate) struct KeptOperator<T, const N: usize, const MM: usize> {
     d: SVector<T, N>,
-    xb: SMatrix<T, N, N>,
-    /// The inverse of the packed Lyapunov operator `Y -> Ac0^T Y + Y Ac0` at the last
-    /// factorisation (from its LU, one solve per column): a chord step is one product.
     linv: [[T; MM]; MM],
     cert: Certificate<T, N>,
+}
+
+impl<T: Real, const N: usize, const MM: usize> KeptOperator<T, N, MM> {
+    /// The operator of `Ac = Ab - Sb Xb` (balanced data `bal`): factorised, certified and
+    /// inverted; with `res` (the residual of `xb`), the Newton step the factorisation gives is
+    /// taken too (guarded; `kept` counts it). `None` if the factorisation or the certificate
+    /// fails.
+    pub(crate) fn factorise(
+        bal: &Balanced<T, N>,
+        xb: &mut SMatrix<T, N, N>,
+        res: Option<&mut Residual<T, N>>,
+        kept: &mut u8,
+    ) -> Option<Self> {
+        let ac = bal.a - bal.s * *xb;
+        let neg_eye = -SMatrix::<T, N, N>::identity();
+        let rhs = match &res {
+            Some(r) => -r.r,
+            None => SMatrix::zeros(),
+        };
+        let mut lu = LyapLu::<T, MM>::new();
+        let [dx, p] = lu.factor_solve::<N, 2>(&ac, [&rhs, &neg_eye])?;
+        hurwitz_certificate(&ac, &p)?;
+        let linv = inverse_operator::<T, N, MM>(&lu)?;
+        if let Some(res) = res {
+            if let Some(rn) = step(bal, xb, &dx, res) {
+                *res = rn;
+                *kept += 1;
+            }
+        }
+        Some(Self { d: bal.d, linv, cert: Certificate { p } })
+    }
+
+    /// `(A, S, Q)` scaled with the kept balancing (an exact similarity, whatever data it was
+    /// chosen for). `None` if not finite.
+    pub(crate) fn balanced(
+        &self,
+        a: &SMatrix<T, N, N>,
+        s: &SMatrix<T, N, N>,
+        q: &SMatrix<T, N, N>,
+    ) -> Option<Balanced<T, N>> {
+        let d = self.d;
+        // Powers of two: multiplying by the reciprocals is exact, as dividing is.
+        let dinv = d.map(|v| T::one() / v);
+        let bal = Balanced {
+            a: SMatrix::from_fn(|i, j| a[(i, j)] * (d[j] * dinv[i])),
+            s: SMatrix::from_fn(|i, j| s[(i, j)] * (dinv[i] * dinv[j])),
+            q: SMatrix::from_fn(|i, j| q[(i, j)] * d[i] * d[j]),
+            d,
+        };
+        let ok = all_finite(&bal.a) && all_finite(&bal.s) && all_finite(&bal.q);
+        if ok { Some(bal) } else { None }
+    }
+
+    /// Guarded chord steps on `xb` until `stop` says so. Returns `true` if the operator should
+    /// be refreshed: a step was rejected, or a step's residual ratio exceeded
+    /// `stop.refresh_ratio`.
+    pub(crate) fn chord(
+        &self,
+        bal: &Balanced<T, N>,
+        xb: &mut SMatrix<T, N, N>,
+        res: &mut Residual<T, N>,
+        kept: &mut u8,
+        stop: &ChordStop<T>,
+    ) -> bool {
+        for _ in 0..stop.max_steps {
+            if res.rel <= stop.target {
+                return false;
+            }
+            let Some(dx) = apply::<T, N, MM>(&self.linv, &(-res.r)) else {
+                return true;
+            };
+            let Some(rn) = step(bal, xb, &dx, res) else {
+                return true;
+            };
+            let ratio = rn.rel / res.rel;
+            *res = rn;
+            *kept += 1;
+            if dx.norm() <= stop.refine_tol * xb.norm() {
+                return false;
+            }
+            if stop.refresh_ratio.is_some_and(|r| !(ratio <= r)) {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// The certified bound on `max Re eig(ac)` by the kept `P`, if it holds.
+    pub(crate) fn bound(&self, ac: &SMatrix<T, N, N>) -> Option<T> {
+        self.cert.max_re_bound(ac)
+    }
+}
+
+/// The stored state of a [`Refiner`]: the kept operator, the balanced `X` and the
+/// eigenvector of its smallest eigenvalue.
+#[derive(Clone, Copy, Debug)]
+struct State<T, const N: usize, const MM: usize> {
+    op: KeptOperator<T, N, MM>,
+    xb: SMatrix<T, N, N>,
     /// Unit eigenvector of the smallest eigenvalue of the last `X` (for `min_eig_x`).
     v_min: SVector<T, N>,
 }
@@ -168,16 +277,10 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
         x: &SMatrix<T, N, N>,
     ) -> Option<Self> {
         let bal = hamiltonian::balance(a, s, q);
-        let xb = sym(&SMatrix::from_fn(|i, j| x[(i, j)] * bal.d[i] * bal.d[j]));
-        let mut lu = LyapLu::new();
-        let ac = bal.a - bal.s * xb;
-        let zero = SMatrix::zeros();
-        let neg_eye = -SMatrix::<T, N, N>::identity();
-        let [_, p] = lu.factor_solve::<N, 2>(&ac, [&zero, &neg_eye])?;
-        hurwitz_certificate(&ac, &p)?;
-        let linv = inverse_operator::<T, N, MM>(&lu)?;
+        let mut xb = sym(&SMatrix::from_fn(|i, j| x[(i, j)] * bal.d[i] * bal.d[j]));
+        let op = KeptOperator::factorise(&bal, &mut xb, None, &mut 0)?;
         let v_min = SVector::<T, N>::repeat(T::one()).normalize();
-        Some(Self { d: bal.d, xb, linv, cert: Certificate { p }, v_min })
+        Some(Self { op, xb, v_min })
     }
 
     /// Steps 1-4 of the module documentation; `None` sends the caller to the cold solve. The
@@ -189,62 +292,31 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
         q: &SMatrix<T, N, N>,
         opts: &Options<T>,
     ) -> Option<(Solution<T, N>, RefineKind)> {
-        let d = self.d;
-        // Powers of two: multiplying by the reciprocals is exact, as dividing is.
-        let dinv = d.map(|v| T::one() / v);
-        let bal = Balanced {
-            a: SMatrix::from_fn(|i, j| a[(i, j)] * (d[j] * dinv[i])),
-            s: SMatrix::from_fn(|i, j| s[(i, j)] * (dinv[i] * dinv[j])),
-            q: SMatrix::from_fn(|i, j| q[(i, j)] * d[i] * d[j]),
-            d,
-        };
-        if !(all_finite(&bal.a) && all_finite(&bal.s) && all_finite(&bal.q)) {
-            return None;
-        }
+        let bal = self.op.balanced(a, s, q)?;
         let mut xb = self.xb;
         let mut res = residual(&bal.a, &bal.s, &bal.q, &xb);
         let target = opts.residual_tol * c::<T>(CHORD_TARGET_FRACTION);
-        let refresh_ratio = c::<T>(CHORD_REFRESH);
+        let stop = ChordStop {
+            max_steps: MAX_CHORD_STEPS,
+            target,
+            refresh_ratio: Some(c::<T>(CHORD_REFRESH)),
+            refine_tol: opts.refine_tol,
+        };
         let mut kept = 0u8;
-        let mut slow = false;
-        for _ in 0..MAX_CHORD_STEPS {
-            if res.rel <= target {
-                break;
-            }
-            let Some(dx) = apply::<T, N, MM>(&self.linv, &(-res.r)) else {
-                break;
-            };
-            let Some(rn) = step(&bal, &mut xb, &dx, &res) else {
-                slow = true;
-                break;
-            };
-            let ratio = rn.rel / res.rel;
-            res = rn;
-            kept += 1;
-            if dx.norm() <= opts.refine_tol * xb.norm() {
-                break;
-            }
-            if !(ratio <= refresh_ratio) {
-                slow = true;
-                break;
-            }
-        }
-        let mut kind = RefineKind::Chord;
+        let slow = self.op.chord(&bal, &mut xb, &mut res, &mut kept, &stop);
+        // A refreshed operator replaces the kept one only if the call succeeds.
         let mut fresh = None;
         if slow || res.rel > target {
-            fresh = Some(self.refresh(&bal, &mut xb, &mut res, &mut kept)?);
-            kind = RefineKind::Refreshed;
+            fresh = Some(KeptOperator::factorise(&bal, &mut xb, Some(&mut res), &mut kept)?);
         }
         let mut ac = bal.a - bal.s * xb;
-        let mut cert = fresh.unwrap_or(self.cert);
-        let mut bound = cert.max_re_bound(&ac);
+        let mut bound = fresh.as_ref().unwrap_or(&self.op).bound(&ac);
         if bound.is_none() && fresh.is_none() {
-            // The stored P does not reach this closed loop: a new factorisation here.
-            cert = self.refresh(&bal, &mut xb, &mut res, &mut kept)?;
-            fresh = Some(cert);
-            kind = RefineKind::Refreshed;
+            // The kept P does not reach this closed loop: a new factorisation here.
+            let op = KeptOperator::factorise(&bal, &mut xb, Some(&mut res), &mut kept)?;
             ac = bal.a - bal.s * xb;
-            bound = cert.max_re_bound(&ac);
+            bound = op.bound(&ac);
+            fresh = Some(op);
         }
         bound?;
         let mut v_min = self.v_min;
@@ -253,34 +325,14 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
                 .ok()?;
         self.xb = xb;
         self.v_min = v_min;
-        if let Some(cert) = fresh {
-            self.cert = cert;
-        }
+        let kind = match fresh {
+            Some(op) => {
+                self.op = op;
+                RefineKind::Refreshed
+            }
+            None => RefineKind::Chord,
+        };
         Some((sol, kind))
-    }
-
-    /// Factorises the operator at the current `xb` (the stored inverse is replaced), takes the
-    /// guarded Newton step it gives and returns the new Lyapunov certificate. `None` if the
-    /// factorisation or the certificate fails (the stored inverse is then unusable, but the
-    /// caller drops the state on `None`).
-    fn refresh(
-        &mut self,
-        bal: &Balanced<T, N>,
-        xb: &mut SMatrix<T, N, N>,
-        res: &mut Residual<T, N>,
-        kept: &mut u8,
-    ) -> Option<Certificate<T, N>> {
-        let ac = bal.a - bal.s * *xb;
-        let neg_eye = -SMatrix::<T, N, N>::identity();
-        let mut lu = LyapLu::<T, MM>::new();
-        let [dx, p] = lu.factor_solve::<N, 2>(&ac, [&(-res.r), &neg_eye])?;
-        hurwitz_certificate(&ac, &p)?;
-        self.linv = inverse_operator::<T, N, MM>(&lu)?;
-        if let Some(rn) = step(bal, xb, &dx, res) {
-            *res = rn;
-            *kept += 1;
-        }
-        Some(Certificate { p })
     }
 }
 

@@ -1,0 +1,149 @@
+//! Cold solves of a sequence of nearby problems (control ticks), made cheaper by what the
+//! previous solve left behind.
+//!
+//! [`solve_care_hinted`] computes what [`solve_care`] computes: the Hamiltonian's real Schur
+//! form, the eigenvector basis of its stable subspace and `X = X2 X1^-1`, refined and accepted
+//! by the same checks. The hints change what these steps cost:
+//! - balancing: the previous solve's power-of-two `D` (an exact similarity for any data; a cold
+//!   solve chooses it afresh);
+//! - QR shifts: the first shift of each deflation window is the nearest of the previous stable
+//!   eigenvalues `l` and their partners `-l` (14 -> 9 Francis sweeps on the IMM design);
+//!   shifts change the speed of the QR iteration, not its backward stability;
+//! - refinement: the guarded correction steps solve the Lyapunov equation with the operator
+//!   kept from an earlier solve (chord steps, see [`super::warm`]) instead of factorising a
+//!   new one; a rejected step refreshes it (a Newton step with a new factorisation);
+//! - Hurwitz proof: the kept Lyapunov matrix `P`, tested on this closed loop (else refreshed);
+//! - `min_eig_x`: two Rayleigh-quotient steps from the previous eigenvector, certified by a
+//!   Cholesky test to within `40 N eps ||X||_F`, else the tridiagonal QL iteration.
+//!
+//! If the hinted attempt fails any check, the plain [`solve_care`] runs and its result (or
+//! error) is returned: hints never cost a solution.
+
+use super::hamiltonian;
+use super::newton::residual;
+use super::warm::{ChordStop, KeptOperator, lyapunov_unknowns};
+use super::{Options, RiccatiError, Solution, accept, eigen_solution, solve_care, validate};
+use crate::scalar::Real;
+use nalgebra::{Complex, SMatrix, SVector};
+
+/// What a sequence of cold solves of nearby problems (control ticks) carries from one solve
+/// to the next, to make it cheaper, not different: see [`solve_care_hinted`]. `MM` must be
+/// [`lyapunov_unknowns`]`(N)`.
+#[derive(Clone, Copy, Debug)]
+pub struct SolveHints<T, const N: usize, const MM: usize> {
+    /// Unit eigenvector of the smallest eigenvalue of the last `X`.
+    pub v_min: SVector<T, N>,
+    /// The last solve's stable eigenvalues (none before the first solve).
+    pub eigenvalues: Option<[Complex<T>; N]>,
+    /// The balancing, Lyapunov operator and Lyapunov matrix of an earlier solve.
+    kept: Option<KeptOperator<T, N, MM>>,
+}
+
+impl<T: Real, const N: usize, const MM: usize> SolveHints<T, N, MM> {
+    /// No knowledge yet: the first hinted solve costs what [`solve_care`] does, plus the
+    /// inversion of its Lyapunov operator for the next ones.
+    pub fn new() -> Self {
+        Self { v_min: SVector::<T, N>::repeat(T::one()).normalize(), eigenvalues: None, kept: None }
+    }
+
+    /// Forgets the kept Lyapunov operator and balancing (the eigenvalues and the eigenvector
+    /// stay): for instance after the data changed by much.
+    pub fn forget_operator(&mut self) {
+        self.kept = None;
+    }
+}
+
+impl<T: Real, const N: usize, const MM: usize> Default for SolveHints<T, N, MM> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// [`solve_care`] for a sequence of nearby problems (control ticks): the same cold solve,
+/// made cheaper by what the previous solve left in `hints` (see the
+/// [module documentation](self)); `hints` is updated.
+///
+/// # Errors
+/// [`RiccatiError::UnsupportedDimension`] if `MM != N(N+1)/2`; otherwise those of
+/// [`solve_care`], which runs when the hinted attempt fails.
+pub fn solve_care_hinted<T: Real, const N: usize, const MM: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    hints: &mut SolveHints<T, N, MM>,
+    opts: &Options<T>,
+) -> Result<Solution<T, N>, RiccatiError> {
+    if lyapunov_unknowns(N) != MM {
+        return Err(RiccatiError::UnsupportedDimension);
+    }
+    let (s, q) = validate(a, s, q, opts)?;
+    let sol = match attempt(a, &s, &q, hints, opts) {
+        Some(sol) => sol,
+        None => {
+            hints.kept = None;
+            solve_care(a, &s, &q, opts)?
+        }
+    };
+    let e = sol.diagnostics.stable_eigenvalues;
+    hints.eigenvalues =
+        if e.iter().all(|z| z.re.finite() && z.im.finite()) { Some(e) } else { None };
+    Ok(sol)
+}
+
+/// The hinted solve; `None` on any failure (the caller then runs the plain one). `hints` is
+/// updated only on success.
+fn attempt<T: Real, const N: usize, const MM: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    hints: &mut SolveHints<T, N, MM>,
+    opts: &Options<T>,
+) -> Option<Solution<T, N>> {
+    let bal = match &hints.kept {
+        Some(op) => op.balanced(a, s, q)?,
+        None => hamiltonian::balance(a, s, q),
+    };
+    let (mut xb, rcond, eig) = eigen_solution(&bal, hints.eigenvalues.as_ref(), opts).ok()?;
+    let mut res = residual(&bal.a, &bal.s, &bal.q, &xb);
+    let steps = opts.max_refinement_steps;
+    let mut kept = 0u8;
+    // A new operator replaces the kept one only if the solve succeeds.
+    let mut fresh = None;
+    if steps > 0 {
+        let stale = match &hints.kept {
+            // Chord steps; a rejected one asks for a Newton step with a new factorisation.
+            Some(k) => {
+                let stop = ChordStop {
+                    max_steps: steps,
+                    target: T::zero(),
+                    refresh_ratio: None,
+                    refine_tol: opts.refine_tol,
+                };
+                k.chord(&bal, &mut xb, &mut res, &mut kept, &stop)
+            }
+            // First solve: the Newton step's factorisation becomes the kept operator.
+            None => true,
+        };
+        if stale {
+            fresh = Some(KeptOperator::factorise(&bal, &mut xb, Some(&mut res), &mut kept)?);
+        }
+    }
+    let mut ac = bal.a - bal.s * xb;
+    let mut bound = fresh.as_ref().or(hints.kept.as_ref()).and_then(|k| k.bound(&ac));
+    if bound.is_none() && fresh.is_none() && steps > 0 {
+        // The kept P does not reach this closed loop: a new factorisation here.
+        let op = KeptOperator::factorise(&bal, &mut xb, Some(&mut res), &mut kept)?;
+        ac = bal.a - bal.s * xb;
+        bound = op.bound(&ac);
+        fresh = Some(op);
+    }
+    let mut v_min = hints.v_min;
+    let sol =
+        accept(q, &bal, &xb, &res, kept, rcond, Some(eig), bound, &ac, Some(&mut v_min), opts)
+            .ok()?;
+    hints.v_min = v_min;
+    if fresh.is_some() {
+        hints.kept = fresh;
+    }
+    Some(sol)
+}
