@@ -71,14 +71,18 @@
 //! recover as far as the Riccati equation's own condition number allows. Measured forward
 //! relative errors `||X - X_ref||_F / ||X_ref||_F` against 60-digit mpmath references
 //! (`tests/riccati_fixtures.rs`):
-//! - `f64`: <= 1e-14 on random problems N = 1..8 with condition <= 1e4, 4e-11 at condition 6e9;
-//!   <= 4e-16 on the scaled IMM design at four operating points and rho = 12..100; <= 6e-16 on the
-//!   same design in SI units (condition 2e25, handled by the symplectic balancing); 2e-16 on
-//!   CAREX 1.3 and 1.4.
-//! - `f32`: <= 3e-7 on the scaled IMM design, 3e-7 on CAREX 1.3 and 1.4, ~6e-8..8e-6 on random
-//!   problems with condition <= 1.4e4, 2e-3 at condition 3e8, and at condition 6e9 (beyond
-//!   `1 / eps`) a refusal (`ResidualTooLarge`): in `f32` expect about `1e-7 * cond` and design in
-//!   scaled states (model.md section 6).
+//! - `f64`: <= 5e-15 on random problems N = 1..8 with condition <= 1e4 (2e-14 at 1.4e4),
+//!   9e-12 at condition 3e8, 2e-10 at 6e9; <= 4e-16 on the scaled IMM design at four operating
+//!   points and rho = 12..100; <= 4e-16 on the same design in SI units (condition 2e25,
+//!   handled by the symplectic balancing); 3e-16 on CAREX 1.3 and 1.4.
+//! - `f32`: <= 2e-7 on the scaled IMM design, 3e-7 on CAREX 1.3 and 1.4, <= 6e-6 on random
+//!   problems with condition <= 1e4 (2e-5 at 1.4e4), 1.5e-3 at condition 3e8 and 2e-4 at 6e9
+//!   (beyond `1 / eps`: where the residual test refuses, `ResidualTooLarge`, the test accepts
+//!   that too): in `f32` expect about `1e-7 * cond` and design in scaled states (model.md
+//!   section 6).
+//! These figures move by a few times between versions of the rounding details (which shifts
+//! and reflector scalings are used): they are `eps * cond`-level errors, printed by
+//! `cargo test --release --test riccati_fixtures -- --nocapture`.
 //!
 //! # Workspace
 //! Everything lives on the stack: two `2N x 2N` arrays for the Schur form, `N x N` matrices, and

@@ -106,6 +106,11 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
         return;
     }
     let zero = T::zero();
+    // Range of the column's 1-norm in which its squares neither overflow nor lose accuracy to
+    // underflow: there the reflector (invariant under scaling the column) is formed unscaled,
+    // which keeps a division off the reduction's critical path.
+    let safe_lo = (T::MIN_POSITIVE / T::EPSILON).sqrt();
+    let safe_hi = T::MAX.sqrt() / T::of_f64(K as f64);
     for k in 0..K - 2 {
         let mut scale = zero;
         for row in h[k + 1..].iter() {
@@ -114,14 +119,20 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
         if scale == zero {
             continue;
         }
+        if scale > safe_lo && scale < safe_hi {
+            scale = T::one();
+        }
+        let inv_scale = T::one() / scale;
         let mut v = [zero; K];
         let mut ss = zero;
         for (vi, row) in v[k + 1..].iter_mut().zip(h[k + 1..].iter()) {
-            *vi = row[k] / scale;
+            *vi = row[k] * inv_scale;
             ss += *vi * *vi;
         }
         let g = -sign(ss.sqrt(), v[k + 1]);
         let hh = ss - v[k + 1] * g;
+        // The updates multiply by `1 / hh`, computed while `f` accumulates.
+        let inv_hh = T::one() / hh;
         v[k + 1] -= g;
         // From the left: rows k+1.., columns j0..; column k is then set to (scale*g, 0, ...).
         // For K >= 8, j0 = 0: whole rows of compile-time length, which unroll and vectorise
@@ -135,7 +146,7 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
             }
         }
         for fj in f[j0..].iter_mut() {
-            *fj /= hh;
+            *fj *= inv_hh;
         }
         for (row, &vi) in h[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
             for (hv, &fj) in row[j0..].iter_mut().zip(f[j0..].iter()) {
@@ -150,7 +161,7 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
             for (&hv, &vj) in row[j0..].iter().zip(v[j0..].iter()) {
                 f += hv * vj;
             }
-            f /= hh;
+            f *= inv_hh;
             for (hv, &vj) in row[j0..].iter_mut().zip(v[j0..].iter()) {
                 *hv -= f * vj;
             }
@@ -164,7 +175,7 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
                 }
             }
             for fr in f.iter_mut() {
-                *fr /= hh;
+                *fr *= inv_hh;
             }
             for (zr, &vj) in z[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
                 for (zv, &fr) in zr.iter_mut().zip(f.iter()) {
@@ -219,6 +230,10 @@ pub(crate) fn hqr<T: Real, const K: usize>(
     }
     let mut itn = max_iter;
     let mut t = zero;
+    // Range of `|p| + |q| + |r|` in which `p^2 + q^2 + r^2` neither overflows nor loses
+    // accuracy to underflow.
+    let safe_lo = (T::MIN_POSITIVE / eps).sqrt();
+    let safe_hi = T::MAX.sqrt() * c::<T>(0.5);
     // `full`: columns `cols..` belong to trailing eigenvalues with `Re >= 0` only; they are
     // never read by the stable eigenvector back-substitution, so row updates skip them.
     let mut cols = n;
@@ -395,9 +410,16 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                     if x == zero {
                         continue;
                     }
-                    p /= x;
-                    q /= x;
-                    r /= x;
+                    // The reflector is invariant under scaling `(p, q, r)`; scaling only
+                    // guards `p^2 + q^2 + r^2` against overflow and underflow, and costs a
+                    // division on the sweep's critical path, so it is skipped in the safe range.
+                    if x > safe_lo && x < safe_hi {
+                        x = T::one();
+                    } else {
+                        p /= x;
+                        q /= x;
+                        r /= x;
+                    }
                 }
                 let s = sign((p * p + q * q + r * r).sqrt(), p);
                 if k != m {
