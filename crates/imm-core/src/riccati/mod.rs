@@ -56,11 +56,11 @@
 //! # Control ticks: the same solves, cheaper
 //! Consecutive ticks solve nearly the same equation. Two entry points use that without
 //! changing what is computed or checked:
-//! - [`solve_care_hinted`]: the cold solve above, with the previous tick's eigenvalues `+-l` as
+//! - [`solve_care_hinted`] (module [`hinted`]): the cold solve above, with the previous tick's eigenvalues `+-l` as
 //!   the first QR shift of each deflation window (14 -> 9 Francis sweeps on the IMM design) and
 //!   its eigenvector of `min eig X` as the start of a certified Rayleigh-quotient computation
 //!   of `min_eig_x` (the every-tick policies of the controller);
-//! - [`Refiner`] (module `warm`): the warm start with memory, chord steps on the Lyapunov
+//! - [`Refiner`] (module [`warm`]): the warm start with memory, chord steps on the Lyapunov
 //!   operator kept from an earlier tick (its inverse), refreshed by a Newton step when they
 //!   converge too slowly, the closed loop certified by the kept Lyapunov matrix (the
 //!   controller's warm policy).
@@ -80,6 +80,7 @@
 //!   (beyond `1 / eps`: where the residual test refuses, `ResidualTooLarge`, the test accepts
 //!   that too): in `f32` expect about `1e-7 * cond` and design in scaled states (model.md
 //!   section 6).
+//!
 //! These figures move by a few times between versions of the rounding details (which shifts
 //! and reflector scalings are used): they are `eps * cond`-level errors, printed by
 //! `cargo test --release --test riccati_fixtures -- --nocapture`.
@@ -92,7 +93,7 @@
 mod eigvec;
 mod error;
 mod hamiltonian;
-mod hinted;
+pub mod hinted;
 mod newton;
 mod options;
 mod rho;
