@@ -25,8 +25,9 @@ struct ScaledProblem<T> {
 ///
 /// Memory: 3,728 bytes for `f64`, 1,896 for `f32` (`size_of`, printed by the test
 /// `memory_footprint`), most of it the Lyapunov operators kept by the warm policy's refiner
-/// and by the every-tick policies' solve hints; no allocation. Per tick with [`GainPolicy::EveryTick`]: one
-/// analytic Jacobian and one 4-state cold Riccati solve (8 x 8 Hamiltonian).
+/// and by the every-tick policies' solve hints; no allocation. Per tick with
+/// [`GainPolicy::EveryTick`]: one analytic Jacobian and one 4-state cold Riccati solve
+/// (8 x 8 Hamiltonian, hinted by the previous tick).
 #[derive(Clone, Copy, Debug)]
 pub struct RobustTracker<T> {
     model: ImmServo<T>,
