@@ -259,7 +259,7 @@ impl<T: Real, const MM: usize> LyapLu<T, MM> {
 
 /// The packed upper triangles of `R` symmetric matrices, row `packed(i, j)` holding the
 /// `(i, j)` entries. `None` if `N(N+1)/2 != MM`.
-fn pack<T: Real, const N: usize, const MM: usize, const R: usize>(
+pub(crate) fn pack<T: Real, const N: usize, const MM: usize, const R: usize>(
     c: [&SMatrix<T, N, N>; R],
 ) -> Option<[[T; R]; MM]> {
     if N * (N + 1) / 2 != MM {
@@ -279,7 +279,7 @@ fn pack<T: Real, const N: usize, const MM: usize, const R: usize>(
 }
 
 /// The symmetric matrices of packed solutions; `None` if one is not finite.
-fn unpack<T: Real, const N: usize, const MM: usize, const R: usize>(
+pub(crate) fn unpack<T: Real, const N: usize, const MM: usize, const R: usize>(
     b: &[[T; R]; MM],
 ) -> Option<[SMatrix<T, N, N>; R]> {
     let mut out = [SMatrix::<T, N, N>::zeros(); R];
@@ -501,15 +501,9 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
             };
             d
         };
-        let xn = sym(&(*x + d));
-        if !xn.iter().all(|v| v.finite()) {
+        let Some(rn) = guarded_step(a, s, q, x, &d, res) else {
             break;
-        }
-        let rn = residual(a, s, q, &xn);
-        if !(rn.rel < res.rel) {
-            break;
-        }
-        *x = xn;
+        };
         *res = rn;
         kept += 1;
         let (dn, xnrm) = (d.norm(), x.norm());
@@ -545,6 +539,28 @@ pub(crate) fn pivot<T: Real, const N: usize>(a: &SMatrix<T, N, N>, col: usize) -
         }
     }
     (p, pv)
+}
+
+/// `x <- sym(x + d)` if that is finite and lowers the relative residual `res` of `x`; the new
+/// residual. `x` is unchanged otherwise (the guard of every refinement step).
+pub(crate) fn guarded_step<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    x: &mut SMatrix<T, N, N>,
+    d: &SMatrix<T, N, N>,
+    res: &Residual<T, N>,
+) -> Option<Residual<T, N>> {
+    let xn = sym(&(*x + d));
+    if !xn.iter().all(|v| v.finite()) {
+        return None;
+    }
+    let rn = residual(a, s, q, &xn);
+    if !(rn.rel < res.rel) {
+        return None;
+    }
+    *x = xn;
+    Some(rn)
 }
 
 /// Inverse by LU with partial pivoting. `None` if a pivot is zero or the result not finite.

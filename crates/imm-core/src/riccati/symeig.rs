@@ -152,7 +152,7 @@ pub(crate) const RQI_STEPS: usize = 2;
 /// required, and `X - sigma I`, `sigma = rho - r - delta`, must pass the Cholesky test with
 /// Demmel's backward-error margin (as in the Lyapunov certificate), which proves every
 /// eigenvalue above `sigma`. So `|rho - lambda_min| <= r + delta` plus the rounding of `r`
-/// (a few `N eps ||X||`): within `40 N eps ||X||_F`. Cost at `N = 4`: about a third of
+/// (a few `N eps ||X||`): within `40 N eps ||X||_F`. Cost at `N = 4`: about half of
 /// [`min_eigenvalue`]'s.
 pub(crate) fn min_eigenvalue_near<T: Real, const N: usize>(
     x: &SMatrix<T, N, N>,

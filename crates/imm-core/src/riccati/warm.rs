@@ -41,7 +41,9 @@
 //! allows at that residual; a cold solve goes further, to the round-off floor.
 
 use super::hamiltonian::{self, Balanced};
-use super::newton::{Certificate, LyapLu, Residual, hurwitz_certificate, residual, sym};
+use super::newton::{
+    Certificate, LyapLu, Residual, guarded_step, hurwitz_certificate, pack, residual, sym, unpack,
+};
 use super::{Options, RiccatiError, Solution, accept, solve_care, validate};
 use crate::scalar::{Real, all_finite, c};
 use nalgebra::{SMatrix, SVector};
@@ -336,51 +338,14 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
     }
 }
 
-/// `xb <- sym(xb + dx)` if that is finite and lowers the relative residual; its residual.
+/// The guarded step of `xb` by `dx` on the balanced data.
 fn step<T: Real, const N: usize>(
     bal: &Balanced<T, N>,
     xb: &mut SMatrix<T, N, N>,
     dx: &SMatrix<T, N, N>,
     res: &Residual<T, N>,
 ) -> Option<Residual<T, N>> {
-    let xn = sym(&(*xb + dx));
-    if !all_finite(&xn) {
-        return None;
-    }
-    let rn = residual(&bal.a, &bal.s, &bal.q, &xn);
-    if !(rn.rel < res.rel) {
-        return None;
-    }
-    *xb = xn;
-    Some(rn)
-}
-
-/// The upper triangle of a symmetric matrix, row by row (the packed coordinates of `linv`).
-fn pack_upper<T: Real, const N: usize, const MM: usize>(m: &SMatrix<T, N, N>) -> [T; MM] {
-    let mut v = [T::zero(); MM];
-    let mut k = 0;
-    for i in 0..N {
-        for j in i..N {
-            v[k.min(MM - 1)] = m[(i, j)];
-            k += 1;
-        }
-    }
-    v
-}
-
-/// The symmetric matrix of packed coordinates `v` (inverse of [`pack_upper`]).
-fn unpack_upper<T: Real, const N: usize, const MM: usize>(v: &[T; MM]) -> SMatrix<T, N, N> {
-    let mut m = SMatrix::<T, N, N>::zeros();
-    let mut k = 0;
-    for i in 0..N {
-        for j in i..N {
-            let e = v[k.min(MM - 1)];
-            m[(i, j)] = e;
-            m[(j, i)] = e;
-            k += 1;
-        }
-    }
-    m
+    guarded_step(&bal.a, &bal.s, &bal.q, xb, dx, res)
 }
 
 /// The inverse of the packed Lyapunov operator factorised in `lu`: column `k` solves the
@@ -392,12 +357,13 @@ fn inverse_operator<T: Real, const N: usize, const MM: usize>(
 ) -> Option<[[T; MM]; MM]> {
     let mut linv = [[T::zero(); MM]; MM];
     for k in 0..MM {
-        let mut e = [T::zero(); MM];
-        e[k] = T::one();
-        let [y] = lu.solve::<N, 1>([&unpack_upper::<T, N, MM>(&e)])?;
-        let col = pack_upper::<T, N, MM>(&y);
-        for (row, &v) in linv.iter_mut().zip(col.iter()) {
-            row[k] = v;
+        let mut e = [[T::zero(); 1]; MM];
+        e[k][0] = T::one();
+        let [ek] = unpack::<T, N, MM, 1>(&e)?;
+        let [y] = lu.solve::<N, 1>([&ek])?;
+        let col = pack::<T, N, MM, 1>([&y])?;
+        for (row, v) in linv.iter_mut().zip(col.iter()) {
+            row[k] = v[0];
         }
     }
     Some(linv)
@@ -408,15 +374,14 @@ fn apply<T: Real, const N: usize, const MM: usize>(
     linv: &[[T; MM]; MM],
     c: &SMatrix<T, N, N>,
 ) -> Option<SMatrix<T, N, N>> {
-    let b = pack_upper::<T, N, MM>(c);
-    let mut out = [T::zero(); MM];
+    let b = pack::<T, N, MM, 1>([c])?;
+    let mut out = [[T::zero(); 1]; MM];
     for (o, row) in out.iter_mut().zip(linv.iter()) {
         let mut acc = T::zero();
-        for (&l, &v) in row.iter().zip(b.iter()) {
-            acc += l * v;
+        for (&l, v) in row.iter().zip(b.iter()) {
+            acc += l * v[0];
         }
-        *o = acc;
+        o[0] = acc;
     }
-    let d = unpack_upper::<T, N, MM>(&out);
-    if all_finite(&d) { Some(d) } else { None }
+    unpack::<T, N, MM, 1>(&out).map(|[d]| d)
 }
