@@ -7,7 +7,8 @@
 //! - balancing: the previous solve's power-of-two `D` (an exact similarity for any data; a cold
 //!   solve chooses it afresh);
 //! - QR shifts: the first shift of each deflation window is the nearest of the previous stable
-//!   eigenvalues `l` and their partners `-l` (14 -> 9 Francis sweeps on the IMM design);
+//!   eigenvalues `l` and their partners `-l` (14 -> 9 Francis sweeps on the IMM design, test
+//!   `hints_save_sweeps_on_the_imm_design`);
 //!   shifts change the speed of the QR iteration, not its backward stability;
 //! - refinement: the guarded correction steps solve the Lyapunov equation with the operator
 //!   kept from an earlier solve (chord steps, see [`super::warm`]) instead of factorising a
@@ -146,4 +147,67 @@ fn attempt<T: Real, const N: usize, const MM: usize>(
         hints.kept = fresh;
     }
     Some(sol)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::schur::{self, Hints, Sq};
+    use super::*;
+    use crate::plant::{ImmParams, ImmServo};
+    use crate::scaling::StateScaling;
+    extern crate std;
+
+    /// Sweeps of the Hamiltonian's Schur form at operating point `x`, with the stable
+    /// eigenvalues `hints` as shifts (or none), and those eigenvalues.
+    fn sweeps(x: [f64; 4], hints: Option<&[Complex<f64>; 4]>) -> (u16, [Complex<f64>; 4]) {
+        let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+        let lin = StateScaling::<f64, 4>::imm_default()
+            .scale_linearization(&plant.jacobian(&SVector::from(x)));
+        let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+        let s = super::super::hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity())
+            .unwrap();
+        let bal = hamiltonian::balance(&lin.a, &s, &q);
+        let mut h: Sq<f64, 8> = [[0.0; 8]; 8];
+        let mut z: Sq<f64, 8> = [[0.0; 8]; 8];
+        for (i, row) in z.iter_mut().enumerate() {
+            row[i] = 1.0;
+        }
+        hamiltonian::build(&bal, &mut h);
+        schur::hessenberg(&mut h, &mut z, true);
+        let mut shifts = Hints::<f64, 8>::none();
+        for l in hints.into_iter().flatten().filter(|l| l.im >= 0.0) {
+            shifts.push(l.re, l.im);
+            shifts.push(-l.re, l.im);
+        }
+        let e = schur::hqr(&mut h, &mut z, true, true, 480, &mut shifts).ok().unwrap();
+        let mut stable = [Complex::new(0.0, 0.0); 4];
+        let mut k = 0;
+        for i in 0..8 {
+            if e.re[i] < 0.0 {
+                stable[k] = Complex::new(e.re[i], e.im[i]);
+                k += 1;
+            }
+        }
+        (e.sweeps, stable)
+    }
+
+    /// The sweep counts the module documentation quotes (printed): the previous tick's
+    /// eigenvalues as shifts save sweeps on the IMM design, and the eigenvalues agree.
+    #[test]
+    fn hints_save_sweeps_on_the_imm_design() {
+        let x0 = [51.87, 3.097e6, 0.05, 0.1];
+        let x1 = [51.87 * 1.001, 3.097e6 * 1.001, 0.05 * 1.001, 0.1 * 1.001];
+        let (_, previous) = sweeps(x0, None);
+        let (plain, e_plain) = sweeps(x1, None);
+        let (hinted, e_hinted) = sweeps(x1, Some(&previous));
+        std::println!("Francis sweeps: plain {plain}, hinted {hinted}");
+        assert!(hinted < plain, "{hinted} >= {plain}");
+        let mut a: std::vec::Vec<f64> = e_plain.iter().map(|z| z.re + z.im).collect();
+        let mut b: std::vec::Vec<f64> = e_hinted.iter().map(|z| z.re + z.im).collect();
+        a.sort_by(f64::total_cmp);
+        b.sort_by(f64::total_cmp);
+        for (u, v) in a.iter().zip(b.iter()) {
+            assert!((u - v).abs() <= 1e-10 * u.abs().max(1.0), "{u} {v}");
+        }
+    }
 }

@@ -16,6 +16,8 @@ pub(crate) type Sq<T, const K: usize> = [[T; K]; K];
 pub(crate) struct Eigs<T, const K: usize> {
     pub re: [T; K],
     pub im: [T; K],
+    /// QR sweeps taken.
+    pub sweeps: u16,
 }
 
 /// Approximate eigenvalues used as shifts by [`hqr`]: up to `K` of them, complex pairs
@@ -216,7 +218,7 @@ pub(crate) fn hqr<T: Real, const K: usize>(
     hints: &mut Hints<T, K>,
 ) -> Result<Eigs<T, K>, NoConvergence> {
     let n = K;
-    let mut eig = Eigs { re: [T::zero(); K], im: [T::zero(); K] };
+    let mut eig = Eigs { re: [T::zero(); K], im: [T::zero(); K], sweeps: 0 };
     let zero = T::zero();
     let eps = T::EPSILON;
     let mut norm = zero;
@@ -494,6 +496,7 @@ pub(crate) fn hqr<T: Real, const K: usize>(
             }
         }
     }
+    eig.sweeps = max_iter - itn;
     Ok(eig)
 }
 
