@@ -1,21 +1,26 @@
 //! Criterion benchmarks of the fixed-size Riccati solver.
 //!
-//! `riccati/n4_f64` (cold, one refinement step: the configuration issue 3 sets the target for),
-//! `riccati/n4_f64_default` (cold, default options: up to 2 guarded Newton steps),
-//! `riccati/n4_f32`, `riccati/n8_f64`, `riccati/n4_f64_warm` (refinement from the solution at a
-//! neighbouring operating point with the options of the controller's warm policy: one Newton
-//! step, the closed loop proven Hurwitz by the Lyapunov certificate without computing its
-//! eigenvalues), `riccati/n4_f64_warm_default` (the same with default options: up to two
-//! Newton steps and the closed-loop eigenvalues), `riccati/n4_f64_warm_chord` (the same
-//! problems by a `Refiner`, which keeps its factorisation between calls: chord steps),
-//! `riccati/min_rho_n4` (bisection to rtol
-//! 1e-3) — all on the scaled IMM design of model.md section 6 except n8 (a random
-//! stabilisable LQR problem).
+//! - `riccati/n4_f64`: cold, one refinement step (the configuration issue 3 sets the target for);
+//!   `riccati/n4_f64_default`: cold, default options (up to 2 guarded Newton steps);
+//!   `riccati/n4_f32`, `riccati/n8_f64` (a random stabilisable LQR problem).
+//! - `riccati/n4_f64_warm`: the warm start the controller's warm policy runs, a `Refiner`
+//!   (refinement from the previous call's X with the kept Lyapunov operator: chord steps, a
+//!   refresh when they slow down), walking a stroke there and back in steps of one control
+//!   tick (101 operating points 0.5 ms apart at 100 mm/s), so that every call refines the
+//!   previous tick's X for a changed problem; the controller's warm options (the closed loop
+//!   proven Hurwitz by the Lyapunov certificate, its eigenvalues not computed).
+//! - `riccati/n4_f64_warm_newton`: the stateless `refine_care` from the solution at the
+//!   neighbouring operating point with the same options (one Newton step: a new Lyapunov
+//!   factorisation per call); `riccati/n4_f64_warm_default`: the same with default options (up
+//!   to two Newton steps and the closed-loop eigenvalues).
+//! - `riccati/min_rho_n4`: bisection to rtol 1e-3.
+//!
+//! All on the scaled IMM design of model.md section 6 except n8.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imm_control::core::riccati::{
-    Options, RefineKind, Refiner, hinf_quadratic, lqr_quadratic, lyapunov_unknowns, min_rho,
-    refine_care, solve_care,
+    Options, Refiner, hinf_quadratic, lqr_quadratic, lyapunov_unknowns, min_rho, refine_care,
+    solve_care,
 };
 use imm_control::core::{ImmParams, ImmServo, StateScaling};
 use nalgebra::{SMatrix, SVector};
@@ -25,6 +30,35 @@ fn imm(x: SVector<f64, 4>) -> (SMatrix<f64, 4, 4>, SMatrix<f64, 4, 1>) {
     let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
     let lin = StateScaling::<f64, 4>::imm_default().scale_linearization(&plant.jacobian(&x));
     (lin.a, lin.b)
+}
+
+/// The A matrices of 101 operating points one control tick apart along a stroke: from the
+/// benchmark's design point in steps of its change to the neighbouring point (0.03 rad/s,
+/// 1 kPa, 0.05 mm, 0.1 mm/s: 0.5 ms at 100 mm/s).
+fn stroke() -> Vec<SMatrix<f64, 4, 4>> {
+    let x0 = SVector::from([51.87, 3.097e6, 0.05, 0.1]);
+    let dx = SVector::from([0.03, 1e3, 5e-5, 1e-4]);
+    (0..=100).map(|k| imm(x0 + dx * f64::from(k)).0).collect()
+}
+
+/// An index walking `0..len` there and back (0, 1, .., len-1, len-2, .., 0, 1, ..): every step
+/// is to a neighbour.
+#[derive(Default)]
+struct Walk {
+    at: usize,
+    back: bool,
+}
+
+impl Walk {
+    fn next(&mut self, len: usize) -> usize {
+        if self.back && self.at == 0 {
+            self.back = false;
+        } else if !self.back && self.at + 1 == len {
+            self.back = true;
+        }
+        self.at = if self.back { self.at - 1 } else { self.at + 1 };
+        self.at
+    }
 }
 
 fn bench(c: &mut Criterion) {
@@ -66,7 +100,7 @@ fn bench(c: &mut Criterion) {
     let warm = Options { closed_loop_eigenvalues: false, ..one_step };
     let sol = refine_care(&a2, &s, &q, &x_prev, &warm).unwrap();
     assert_eq!(sol.diagnostics.rcond_x1, 1.0, "the warm start fell back to a cold solve");
-    g.bench_function("n4_f64_warm", |bch| {
+    g.bench_function("n4_f64_warm_newton", |bch| {
         bch.iter(|| {
             refine_care(black_box(&a2), black_box(&s), black_box(&q), black_box(&x_prev), &warm)
         })
@@ -76,20 +110,16 @@ fn bench(c: &mut Criterion) {
             refine_care(black_box(&a2), black_box(&s), black_box(&q), black_box(&x_prev), &o)
         })
     });
-    // The warm start with memory (`Refiner`), alternating between the two operating points so
-    // that every call refines a changed problem; with the options of the controller's warm
-    // policy.
+    let stroke = stroke();
     let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
-    refiner.refine(&a, &s, &q, &warm).unwrap();
-    let pts = [a2, a];
-    let mut k = 0usize;
-    g.bench_function("n4_f64_warm_chord", |bch| {
+    refiner.refine(&stroke[0], &s, &q, &warm).unwrap();
+    let mut walk = Walk::default();
+    g.bench_function("n4_f64_warm", |bch| {
         bch.iter(|| {
-            k ^= 1;
-            refiner.refine(black_box(&pts[k]), black_box(&s), black_box(&q), &warm)
+            let a = &stroke[walk.next(stroke.len())];
+            refiner.refine(black_box(a), black_box(&s), black_box(&q), &warm)
         })
     });
-    assert_eq!(refiner.last_kind(), RefineKind::Chord, "the chord bench refreshed or went cold");
     g.bench_function("min_rho_n4", |bch| {
         bch.iter(|| min_rho(black_box(&a), black_box(&b), black_box(&q), 0.1, &n, 1e-3, &o))
     });

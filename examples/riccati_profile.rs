@@ -1,8 +1,11 @@
 //! Instruction-count profile of the fixed-size Riccati solver (N = 4, the benchmark's IMM case).
 //!
-//! `scripts/profile_riccati.sh` runs this under callgrind (instructions per solve): `cold` = `riccati/n4_f64`'s call,
-//! `warm` = `riccati/n4_f64_warm`'s call, `warm_default` = `riccati/n4_f64_warm_default`'s, `chord` = `riccati/n4_f64_warm_chord`'s, each repeated `reps` times (argument 2, default 1000);
-//! `vd1` = one `closed_loop/vd1_every_tick` run.
+//! `scripts/profile_riccati.sh` runs this under callgrind (instructions per solve), each mode the
+//! call of a benchmark id repeated `reps` times (argument 2, default 1000): `cold` =
+//! `riccati/n4_f64`, `warm` = `riccati/n4_f64_warm` (the `Refiner` walking the stroke; it also
+//! prints how many calls were chord-only, refreshed or cold), `warm_newton` =
+//! `riccati/n4_f64_warm_newton`, `warm_default` = `riccati/n4_f64_warm_default`; and `vd1` =
+//! one `closed_loop/vd1_every_tick` run.
 
 use imm_control::core::riccati::{
     Options, RefineKind, Refiner, hinf_quadratic, lyapunov_unknowns, refine_care, solve_care,
@@ -27,7 +30,7 @@ fn main() {
     let s =
         hinf_quadratic(&b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).expect("valid weights");
     let o = Options::default();
-    // The options of `riccati/n4_f64_warm` (the controller's warm policy).
+    // The options of `riccati/n4_f64_warm` and `_warm_newton` (the controller's warm policy).
     let one_step = Options { max_refinement_steps: 1, ..o };
     let warm = Options { closed_loop_eigenvalues: false, ..one_step };
     let x_prev = solve_care(&a, &s, &q, &o).expect("the IMM design point is solvable").x;
@@ -40,22 +43,41 @@ fn main() {
         return;
     }
     let mut steps = 0u32;
-    if mode == "chord" {
-        // Alternating between the two operating points: every call refines a changed problem.
+    if mode == "warm" {
+        // The stroke of `riccati/n4_f64_warm`: 101 points one tick apart, walked there and back.
+        let x0 = SVector::from([51.87, 3.097e6, 0.05, 0.1]);
+        let dx = SVector::from([0.03, 1e3, 5e-5, 1e-4]);
+        let stroke: Vec<_> = (0..=100).map(|k| imm(x0 + dx * f64::from(k)).0).collect();
         let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
-        refiner.refine(&a, &s, &q, &warm).expect("solvable");
-        let (pts, mut chord) = ([a2, a], 0u32);
-        for k in 0..reps {
-            let sol = refiner.refine(black_box(&pts[k % 2]), black_box(&s), black_box(&q), &warm);
+        refiner.refine(&stroke[0], &s, &q, &warm).expect("solvable");
+        let (mut at, mut back) = (0usize, false);
+        let mut kinds = [0u32; 3];
+        for _ in 0..reps {
+            if back && at == 0 {
+                back = false;
+            } else if !back && at + 1 == stroke.len() {
+                back = true;
+            }
+            at = if back { at - 1 } else { at + 1 };
+            let sol = refiner.refine(black_box(&stroke[at]), black_box(&s), black_box(&q), &warm);
             steps += u32::from(sol.expect("solvable").diagnostics.refinement_steps);
-            chord += u32::from(refiner.last_kind() == RefineKind::Chord);
+            kinds[match refiner.last_kind() {
+                RefineKind::Chord => 0,
+                RefineKind::Refreshed => 1,
+                RefineKind::Cold => 2,
+            }] += 1;
         }
-        println!("{mode}: {reps} solves, {steps} steps kept, {chord} chord-only");
+        let [chord, refreshed, cold] = kinds;
+        println!(
+            "{mode}: {reps} solves, {steps} steps kept; {chord} chord-only, {refreshed} refreshed, {cold} cold"
+        );
         return;
     }
     for _ in 0..reps {
         let sol = match mode {
-            "warm" => refine_care(black_box(&a2), black_box(&s), black_box(&q), &x_prev, &warm),
+            "warm_newton" => {
+                refine_care(black_box(&a2), black_box(&s), black_box(&q), &x_prev, &warm)
+            }
             "warm_default" => {
                 refine_care(black_box(&a2), black_box(&s), black_box(&q), &x_prev, &o)
             }

@@ -16,7 +16,9 @@ REPORT=$ROOT/target/firmware-report.txt
 QEMU_TIMEOUT=${QEMU_TIMEOUT:-120}
 HOST_PROFILE=${HOST_PROFILE:-dev}
 FW_FEATURES=${FW_FEATURES:-}
-# The host reference needs only imm-core: --no-default-features skips building the simulator.
+# The host reference builds with the workspace's default features, so that after `cargo test
+# --workspace` (scripts/test.sh) it is already compiled (a feature set of its own would
+# recompile nalgebra and the rest for it).
 
 # Two comparisons of rmse_v per policy (justification: examples/firmware/README.md,
 # "Host comparison"):
@@ -111,8 +113,8 @@ SIZE_REPORT=$(
 )
 printf '%s\n' "$SIZE_REPORT"
 
-step "host reference (cargo run --profile $HOST_PROFILE --no-default-features --example firmware_reference)"
-HOST_OUT=$(cargo run --quiet --profile "$HOST_PROFILE" --no-default-features --example firmware_reference)
+step "host reference (cargo run --profile $HOST_PROFILE --example firmware_reference)"
+HOST_OUT=$(cargo run --quiet --profile "$HOST_PROFILE" --example firmware_reference)
 printf '%s\n' "$HOST_OUT"
 
 step "checks"

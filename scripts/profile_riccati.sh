@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Instructions per Riccati solve (callgrind) for the benchmark's IMM case: cold (riccati/n4_f64),
-# warm (riccati/n4_f64_warm), and one whole vd1 every-tick run. Needs valgrind.
+# warm (riccati/n4_f64_warm, the Refiner along the stroke), warm_newton and warm_default
+# (refine_care), and one whole vd1 every-tick run. Needs valgrind.
 #   scripts/profile_riccati.sh [reps]     (default 1000 solves per mode)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -9,7 +10,7 @@ cargo build --release --example riccati_profile
 BIN=target/release/examples/riccati_profile
 OUT=$(mktemp -d)
 base=$(valgrind --tool=callgrind --callgrind-out-file="$OUT/base" "$BIN" cold 0 2>&1 | sed -n 's/.*Collected : //p')
-for mode in cold warm warm_default chord; do
+for mode in cold warm warm_newton warm_default; do
     total=$(valgrind --tool=callgrind --callgrind-out-file="$OUT/$mode" "$BIN" "$mode" "$REPS" 2>&1 | sed -n 's/.*Collected : //p')
     echo "$mode: $(( (total - base) / REPS )) instructions per solve"
 done

@@ -234,6 +234,49 @@ fn refiner_tracks_cold_solutions_along_a_stroke() {
     assert_eq!(bad.refine(&a, &s, &q, &o).unwrap_err(), RiccatiError::UnsupportedDimension);
 }
 
+/// A `Refiner` and `SolveHints` check the weights once while they stay the same (and move the
+/// last residual by the change of `A`), but a change of `S` or `Q` is validated and solved
+/// afresh: a non-symmetric `S` after many good calls is refused, a new `Q` gives the cold
+/// solution of the new problem.
+#[test]
+fn changed_weights_are_checked_again() {
+    use imm_control::core::riccati::{Refiner, SolveHints, lyapunov_unknowns, solve_care_hinted};
+    let q = design_q();
+    let o = Options::default();
+    let mut r = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+    let mut hints = SolveHints::<f64, 4, 10>::new();
+    let (a, s) = stroke_problem(0.3);
+    for k in 0..5 {
+        let (ak, _) = stroke_problem(0.3 + f64::from(k) / 2000.0);
+        let cold = solve_care(&ak, &s, &q, &o).unwrap();
+        assert!(rel_err(&r.refine(&ak, &s, &q, &o).unwrap().x, &cold.x) < REFINER_FORWARD);
+        let hinted = solve_care_hinted(&ak, &s, &q, &mut hints, &o).unwrap();
+        assert!(rel_err(&hinted.x, &cold.x) <= HINTED_FORWARD);
+    }
+    let mut skew = s;
+    skew[(0, 1)] += 1e-3 * s.abs().max();
+    assert_eq!(r.refine(&a, &skew, &q, &o).unwrap_err(), RiccatiError::SNotSymmetric);
+    let err = solve_care_hinted(&a, &skew, &q, &mut hints, &o).unwrap_err();
+    assert_eq!(err, RiccatiError::SNotSymmetric);
+    let mut skew_q = q;
+    skew_q[(3, 2)] = 1.0;
+    assert_eq!(r.refine(&a, &s, &skew_q, &o).unwrap_err(), RiccatiError::QNotSymmetric);
+    // A tolerance that now accepts the skew part: checked again, and accepted.
+    let loose = Options { symmetry_tol: 1.0, ..o };
+    assert!(r.refine(&a, &s, &skew_q, &loose).is_ok());
+    // New weights: the new problem's solution, by the warm path and the hinted one.
+    let q2 = q * 0.5;
+    let cold = solve_care(&a, &s, &q2, &o).unwrap();
+    assert!(rel_err(&r.refine(&a, &s, &q2, &o).unwrap().x, &cold.x) < REFINER_FORWARD);
+    let hinted = solve_care_hinted(&a, &s, &q2, &mut hints, &o).unwrap();
+    assert!(rel_err(&hinted.x, &cold.x) <= HINTED_FORWARD);
+    // And back, with NaN in A still caught while the weights are the remembered ones.
+    assert!(r.refine(&a, &s, &q2, &o).is_ok());
+    assert_eq!(r.refine(&(a * f64::NAN), &s, &q2, &o).unwrap_err(), RiccatiError::NonFinite);
+    let err = solve_care_hinted(&(a * f64::INFINITY), &s, &q2, &mut hints, &o).unwrap_err();
+    assert_eq!(err, RiccatiError::NonFinite);
+}
+
 /// The chord steps stop at a relative residual of `residual_tol / 64` (`CHORD_TARGET_FRACTION`).
 const CHORD_FRACTION: f64 = 1.0 / 64.0;
 /// Forward error of a chord-refined `X` against the cold solve. The chord steps stop at a

@@ -13,8 +13,28 @@ use proptest::prelude::*;
 /// ill-conditioned random problems (measured: 1.38e-8 here vs 1.13e-8 reported), hence twice
 /// the acceptance bound. (1e-8, below the bound, failed about once in 5000 cases.)
 const RESIDUAL_F64: f64 = 2.0 * 1.4901161193847656e-8;
-/// f32 problems verified in f64: twice the f32 acceptance bound `sqrt(eps32)`.
-const RESIDUAL_F32: f64 = 2.0 * 3.4526698300124393e-4;
+/// f32 problems verified in f64: the f32 acceptance bound `sqrt(eps32)`, plus the rounding
+/// error of the solver's own f32 evaluation of the residual ([`f32_rounding`]). (Twice the
+/// bound without that term failed about once in 10^5 cases: an f64 residual of 7.0e-4 on a
+/// random N = 6 problem.)
+const RESIDUAL_F32: f64 = 3.4526698300124393e-4;
+
+/// The standard bound on the rounding error of the f32 residual `A^T X + X A - X S X + Q`
+/// (products of length `N`, a few sums: `gamma_{2N+4} = (2N+4) eps32` times the same sum in
+/// absolute values), in absolute terms: where the products cancel, `|A|^T |X|` is much larger
+/// than `|A^T X|` and the f32 evaluation the solver accepts by can be off by more than the
+/// acceptance bound itself.
+fn f32_rounding<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    x: &SMatrix<f64, N, N>,
+) -> f64 {
+    let (aa, ss, xa) = (a.abs(), s.abs(), x.abs());
+    let p = aa.transpose() * xa;
+    let abs_sum = p + p.transpose() + xa * ss * xa + q.abs();
+    (2.0 * N as f64 + 4.0) * f64::from(f32::EPSILON) * abs_sum.norm()
+}
 
 /// Accuracy of nalgebra's eigenvalues relative to `||A - S X||_F` (backward stable QR: about
 /// `eps` times the eigenvalue condition number; the random problems here stay below 1e4).
@@ -28,10 +48,35 @@ fn verify<const N: usize>(
     q: &SMatrix<f64, N, N>,
     x: &SMatrix<f64, N, N>,
     tol: f64,
+    what: &str,
+) -> f64 {
+    verify_with(a, s, q, x, tol, 0.0, what)
+}
+
+/// [`verify`] of an `X` solved in f32: `slack` ([`f32_rounding`]) is allowed on top of `tol`.
+fn verify_f32<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    x: &SMatrix<f64, N, N>,
+    what: &str,
+) -> f64 {
+    verify_with(a, s, q, x, RESIDUAL_F32, f32_rounding(a, s, q, x), what)
+}
+
+fn verify_with<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    x: &SMatrix<f64, N, N>,
+    tol: f64,
+    slack: f64,
+    what: &str,
 ) -> f64 {
     let r = a.transpose() * x + x * a - x * s * x + q;
     let den = q.norm() + 2.0 * (a.transpose() * x).norm() + (x * s * x).norm();
-    assert!(r.norm() <= tol * den.max(f64::MIN_POSITIVE), "residual {}", r.norm() / den);
+    let allowed = tol * den.max(f64::MIN_POSITIVE) + slack;
+    assert!(r.norm() <= allowed, "{what}: residual {} > {}", r.norm() / den, allowed / den);
     assert!((x - x.transpose()).norm() <= 1e-12 * x.norm());
     // nalgebra's eigenvalues need a concrete size: pad A - S X to 8 x 8 with -c I, c beyond
     // its spectral radius (so the padding never holds the largest real part).
@@ -47,7 +92,7 @@ fn verify<const N: usize>(
         }
     });
     let ev = pad.complex_eigenvalues();
-    assert!(ev.iter().all(|e| e.re < 0.0), "closed loop not Hurwitz: {ev:?}");
+    assert!(ev.iter().all(|e| e.re < 0.0), "{what}: closed loop not Hurwitz: {ev:?}");
     ev.iter().fold(f64::MIN, |m, e| m.max(e.re))
 }
 
@@ -69,18 +114,18 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     // LQR form.
     let s = lqr_quadratic(&b, &SMatrix::<f64, M, M>::identity()).unwrap();
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
-        verify(&a, &s, &q, &sol.x, RESIDUAL_F64);
+        verify(&a, &s, &q, &sol.x, RESIDUAL_F64, "cold LQR");
         assert!(sol.diagnostics.max_re_closed_loop < 0.0);
         // Warm start from a perturbed solution.
         if let Ok(w) = refine_care(&a, &s, &q, &(sol.x * 1.01), &o) {
-            verify(&a, &s, &q, &w.x, RESIDUAL_F64);
+            verify(&a, &s, &q, &w.x, RESIDUAL_F64, "refine_care");
         }
         // The same without the closed-loop eigenvalues: the certified bound (or, after a cold
         // fallback, the eigenvalue itself) is at least the largest real part, up to the
         // accuracy of the independent eigenvalues.
         let lean = Options { closed_loop_eigenvalues: false, ..o };
         if let Ok(w) = refine_care(&a, &s, &q, &(sol.x * 1.01), &lean) {
-            let max_re = verify(&a, &s, &q, &w.x, RESIDUAL_F64);
+            let max_re = verify(&a, &s, &q, &w.x, RESIDUAL_F64, "refine_care lean");
             let bound = w.diagnostics.max_re_closed_loop;
             let slack = EIGENVALUE_SLACK * (a - s * w.x).norm();
             assert!(bound < 0.0 && max_re <= bound + slack, "max Re {max_re} > bound {bound}");
@@ -89,12 +134,12 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     // Indefinite (H-infinity) form; then a hinted solve of a nearby problem.
     let s = hinf_quadratic(&b, 1.0, rho, &SMatrix::<f64, N, N>::identity()).unwrap();
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
-        verify(&a, &s, &q, &sol.x, RESIDUAL_F64);
+        verify(&a, &s, &q, &sol.x, RESIDUAL_F64, "cold H-inf");
         let mut hints = SolveHints::<f64, N, MM>::new();
         hints.eigenvalues = Some(sol.diagnostics.stable_eigenvalues);
         let a2 = a * 1.001;
         if let Ok(h) = solve_care_hinted(&a2, &s, &q, &mut hints, &o) {
-            verify(&a2, &s, &q, &h.x, RESIDUAL_F64);
+            verify(&a2, &s, &q, &h.x, RESIDUAL_F64, "hinted");
         }
     }
     // A warm start with memory along small and large changes of A: every X it returns is
@@ -103,13 +148,13 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     for f in [1.0, 1.001, 1.0005, 1.01, 0.5, 1.0, -1.0] {
         let af = a * f;
         if let Ok(w) = refiner.refine(&af, &s, &q, &o) {
-            verify(&af, &s, &q, &w.x, RESIDUAL_F64);
+            verify(&af, &s, &q, &w.x, RESIDUAL_F64, "Refiner");
         }
     }
     // f32: verified in f64 with the f32 tolerance.
     let (a32, s32, q32) = (a.cast::<f32>(), s.cast::<f32>(), q.cast::<f32>());
     if let Ok(sol) = solve_care(&a32, &s32, &q32, &Options::default()) {
-        verify(&a32.cast(), &s32.cast(), &q32.cast(), &sol.x.cast(), RESIDUAL_F32);
+        verify_f32(&a32.cast(), &s32.cast(), &q32.cast(), &sol.x.cast(), "cold f32");
     }
 }
 

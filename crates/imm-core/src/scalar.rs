@@ -78,3 +78,26 @@ pub fn c<T: Real>(v: f64) -> T {
 pub fn all_finite<T: Real, const R: usize, const C: usize>(m: &nalgebra::SMatrix<T, R, C>) -> bool {
     m.iter().all(|v| v.finite())
 }
+
+/// The Frobenius norm `||M||_F` of a small matrix (the 2-norm of a vector). The squares are
+/// summed with one accumulator per row: `R` independent chains of `C` additions, which the
+/// compiler vectorises, instead of one chain of `R C` (nalgebra's `norm` for these sizes); the
+/// per-tick solves take a few dozen norms. No scaling: it overflows where `norm` does.
+/// Inlined on hosts; a call on bare-metal targets, where the flash it would take at each of
+/// its few dozen call sites counts (the drive firmware's budget) more than the call.
+#[cfg_attr(not(target_os = "none"), inline)]
+#[cfg_attr(target_os = "none", inline(never))]
+pub fn frobenius<T: Real, const R: usize, const C: usize>(m: &nalgebra::SMatrix<T, R, C>) -> T {
+    let mut acc = [T::zero(); R];
+    for j in 0..C {
+        for (i, a) in acc.iter_mut().enumerate() {
+            let v = m[(i, j)];
+            *a += v * v;
+        }
+    }
+    let mut sum = T::zero();
+    for a in acc {
+        sum += a;
+    }
+    sum.sqrt()
+}

@@ -14,7 +14,7 @@
 //!   kept from an earlier solve (chord steps, see [`super::warm`]) instead of factorising a
 //!   new one; a rejected step refreshes it (a Newton step with a new factorisation);
 //! - Hurwitz proof: the kept Lyapunov matrix `P`, tested on this closed loop (else refreshed);
-//! - `min_eig_x`: two Rayleigh-quotient steps from the previous eigenvector, certified by a
+//! - `min_eig_x`: a Rayleigh-quotient step (two if needed) from the previous eigenvector, certified by a
 //!   Cholesky test to within `40 N eps ||X||_F`, else the tridiagonal QL iteration.
 //!
 //! If the hinted attempt fails any check, the plain [`solve_care`] runs and its result (or
@@ -23,7 +23,10 @@
 use super::hamiltonian;
 use super::newton::residual;
 use super::warm::{ChordStop, KeptOperator, lyapunov_unknowns};
-use super::{Options, RiccatiError, Solution, accept, eigen_solution, solve_care, validate};
+use super::{
+    Options, RiccatiError, Solution, ValidWeights, accept, eigen_solution, solve_care,
+    validate_with,
+};
 use crate::scalar::Real;
 use nalgebra::{Complex, SMatrix, SVector};
 
@@ -38,13 +41,20 @@ pub struct SolveHints<T, const N: usize, const MM: usize> {
     pub eigenvalues: Option<[Complex<T>; N]>,
     /// The balancing, Lyapunov operator and Lyapunov matrix of an earlier solve.
     kept: Option<KeptOperator<T, N, MM>>,
+    /// The last weights that passed validation.
+    weights: Option<ValidWeights<T, N>>,
 }
 
 impl<T: Real, const N: usize, const MM: usize> SolveHints<T, N, MM> {
     /// No knowledge yet: the first hinted solve costs what [`solve_care`] does, plus the
     /// inversion of its Lyapunov operator for the next ones.
     pub fn new() -> Self {
-        Self { v_min: SVector::<T, N>::repeat(T::one()).normalize(), eigenvalues: None, kept: None }
+        Self {
+            v_min: SVector::<T, N>::repeat(T::one()).normalize(),
+            eigenvalues: None,
+            kept: None,
+            weights: None,
+        }
     }
 
     /// Forgets the kept Lyapunov operator and balancing (the eigenvalues and the eigenvector
@@ -77,7 +87,7 @@ pub fn solve_care_hinted<T: Real, const N: usize, const MM: usize>(
     if lyapunov_unknowns(N) != MM {
         return Err(RiccatiError::UnsupportedDimension);
     }
-    let (s, q) = validate(a, s, q, opts)?;
+    let (s, q, _) = validate_with(a, s, q, opts, &mut hints.weights)?;
     let sol = match attempt(a, &s, &q, hints, opts) {
         Some(sol) => sol,
         None => {

@@ -108,7 +108,7 @@ pub use warm::{
     CHORD_REFRESH, CHORD_TARGET_FRACTION, MAX_CHORD_STEPS, RefineKind, Refiner, lyapunov_unknowns,
 };
 
-use crate::scalar::{Real, all_finite};
+use crate::scalar::{Real, all_finite, frobenius};
 use hamiltonian::Balanced;
 use nalgebra::{Complex, SMatrix, SVector};
 use newton::{refine, residual, sym};
@@ -144,20 +144,60 @@ fn validate<T: Real, const N: usize>(
     q: &SMatrix<T, N, N>,
     opts: &Options<T>,
 ) -> Result<(SMatrix<T, N, N>, SMatrix<T, N, N>), RiccatiError> {
+    validate_with(a, s, q, opts, &mut None).map(|(s, q, _)| (s, q))
+}
+
+/// The weights `(S, Q)` and symmetry tolerance that last passed [`validate`]: a sequence of
+/// solves with the same weights (control ticks: only `A` moves) checks them once. Equal
+/// inputs give equal checks, so [`validate_with`] returns what [`validate`] would.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ValidWeights<T, const N: usize> {
+    s: SMatrix<T, N, N>,
+    q: SMatrix<T, N, N>,
+    symmetry_tol: T,
+}
+
+/// [`validate`], skipping the checks of `s` and `q` when they (and the symmetry tolerance)
+/// equal the ones `memo` holds (the `bool` says so); `memo` is set to them when they pass.
+#[allow(clippy::type_complexity)]
+fn validate_with<T: Real, const N: usize>(
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    opts: &Options<T>,
+    memo: &mut Option<ValidWeights<T, N>>,
+) -> Result<(SMatrix<T, N, N>, SMatrix<T, N, N>, bool), RiccatiError> {
     check_dim::<N>()?;
     if !opts.valid() {
         return Err(RiccatiError::InvalidOptions);
     }
-    if !(all_finite(a) && all_finite(s) && all_finite(q)) {
+    let same = memo.as_ref().is_some_and(|m| {
+        // Every entry compared, without a branch each.
+        let mut differ = m.symmetry_tol != opts.symmetry_tol;
+        for (x, y) in m.s.iter().zip(s.iter()) {
+            differ |= x != y;
+        }
+        for (x, y) in m.q.iter().zip(q.iter()) {
+            differ |= x != y;
+        }
+        !differ
+    });
+    if !same {
+        *memo = None;
+    }
+    if !(all_finite(a) && (same || (all_finite(s) && all_finite(q)))) {
         return Err(RiccatiError::NonFinite);
     }
-    if !is_sym(q, opts.symmetry_tol) {
-        return Err(RiccatiError::QNotSymmetric);
+    if !same {
+        if !is_sym(q, opts.symmetry_tol) {
+            return Err(RiccatiError::QNotSymmetric);
+        }
+        if !is_sym(s, opts.symmetry_tol) {
+            return Err(RiccatiError::SNotSymmetric);
+        }
+        *memo = Some(ValidWeights { s: *s, q: *q, symmetry_tol: opts.symmetry_tol });
     }
-    if !is_sym(s, opts.symmetry_tol) {
-        return Err(RiccatiError::SNotSymmetric);
-    }
-    Ok((sym(s), sym(q)))
+    Ok((sym(s), sym(q), same))
 }
 
 /// Solves `A^T X + X A - X S X + Q = 0` for the stabilising `X` (cold start).
@@ -389,7 +429,7 @@ fn accept<T: Real, const N: usize>(
             if let Some(v) = v_min {
                 // Aim the eigenvector at the minimum for the next call (an exact shift: one
                 // inverse-iteration step).
-                if let Some(w) = symeig::inverse_step(&x, m, v) {
+                if let Some(w) = symeig::inverse_step(&x, m, v, frobenius(&x) * T::EPSILON) {
                     *v = w;
                 }
             }

@@ -13,10 +13,11 @@
 //! computes the same certificate opportunistically and carries it over to the final `X`
 //! ([`Certificate::max_re_bound`]).
 
-use crate::scalar::Real;
+use crate::scalar::{Real, all_finite, frobenius};
 use nalgebra::SMatrix;
 
 /// A residual matrix, its relative size and the terms that size is relative to.
+#[derive(Clone, Copy, Debug)]
 pub(crate) struct Residual<T, const N: usize> {
     pub r: SMatrix<T, N, N>,
     pub rel: T,
@@ -24,6 +25,8 @@ pub(crate) struct Residual<T, const N: usize> {
     pub atx: SMatrix<T, N, N>,
     /// `X S X`.
     pub xsx: SMatrix<T, N, N>,
+    /// `||Q||_F + ||X S X||_F`, the part of the denominator of `rel` that does not depend on `A`.
+    pub den_qx: T,
 }
 
 /// `||R||_F / den` as in [`residual`]: 0 for a zero `R`, `T::MAX` for a zero `den` otherwise.
@@ -38,6 +41,19 @@ fn relative<T: Real>(num: T, den: T) -> T {
 }
 
 impl<T: Real, const N: usize> Residual<T, N> {
+    /// The residual of the same `X` after `A` moved by `da` (same `S` and `Q`):
+    /// `R + da^T X + X da`, one product instead of [`residual`]'s
+    /// three. Its rounding error is that of a fresh evaluation plus `eps ||da^T X||`, so a
+    /// residual moved once from a fresh one is as good as a fresh one.
+    pub(crate) fn move_by(&mut self, da: &SMatrix<T, N, N>, x: &SMatrix<T, N, N>) {
+        let m = da.tr_mul(x);
+        self.atx += m;
+        // `m + m^T` is exactly symmetric, as `self.r` is.
+        self.r += m + m.transpose();
+        let two = T::one() + T::one();
+        self.rel = relative(frobenius(&self.r), self.den_qx + two * frobenius(&self.atx));
+    }
+
     /// The relative residual of `X = D^-1 Xb D^-1` on the unbalanced data `(A, S, Q)`, from
     /// this residual of the balanced `Xb` (`Ab = D^-1 A D`, `Sb = D^-1 S D^-1`, `Qb = D Q D`,
     /// `D = diag(d)` of powers of two). Every product term of `Ab^T Xb` and `Xb Sb Xb` is the
@@ -45,20 +61,14 @@ impl<T: Real, const N: usize> Residual<T, N> {
     /// residual evaluated on the unbalanced data (barring underflow to subnormals), without
     /// the second evaluation. `q` is the unbalanced `Q`.
     pub(crate) fn unbalanced_rel(&self, q: &SMatrix<T, N, N>, d: &nalgebra::SVector<T, N>) -> T {
-        let (mut nr, mut na, mut nx) = (T::zero(), T::zero(), T::zero());
-        // Powers of two: multiplying by the reciprocals is exact, as dividing is.
+        // Powers of two: multiplying by the reciprocals is exact, as dividing is. The sums of
+        // squares are taken in `frobenius`'s order, so the result is bit for bit `residual`'s.
         let dinv = d.map(|v| T::one() / v);
-        for j in 0..N {
-            for i in 0..N {
-                let w = dinv[i] * dinv[j];
-                let (r, p, m) = (self.r[(i, j)] * w, self.atx[(i, j)] * w, self.xsx[(i, j)] * w);
-                nr += r * r;
-                na += p * p;
-                nx += m * m;
-            }
-        }
+        let w = SMatrix::<T, N, N>::from_fn(|i, j| dinv[i] * dinv[j]);
+        let (r, p, m) =
+            (self.r.component_mul(&w), self.atx.component_mul(&w), self.xsx.component_mul(&w));
         let two = T::one() + T::one();
-        relative(nr.sqrt(), q.norm() + two * na.sqrt() + nx.sqrt())
+        relative(frobenius(&r), frobenius(q) + frobenius(&m) + two * frobenius(&p))
     }
 }
 
@@ -80,8 +90,9 @@ pub(crate) fn residual<T: Real, const N: usize>(
     let xsx = x * (s * x);
     let r = sym(&(p + p.transpose() - xsx + q));
     let two = T::one() + T::one();
-    let rel = relative(r.norm(), q.norm() + two * p.norm() + xsx.norm());
-    Residual { r, rel, atx: p, xsx }
+    let den_qx = frobenius(q) + frobenius(&xsx);
+    let rel = relative(frobenius(&r), den_qx + two * frobenius(&p));
+    Residual { r, rel, atx: p, xsx, den_qx }
 }
 
 #[inline(always)]
@@ -324,7 +335,7 @@ impl<T: Real, const N: usize> Certificate<T, N> {
         let e = lyapunov_defect(ac, &self.p)?;
         let two = T::one() + T::one();
         let shrink = T::one() - T::of_f64(16.0 * N as f64) * T::EPSILON;
-        let b = -(T::one() - e) / (two * self.p.norm()) * shrink;
+        let b = -(T::one() - e) / (two * frobenius(&self.p)) * shrink;
         if b.finite() && b < T::zero() { Some(b) } else { None }
     }
 }
@@ -339,8 +350,8 @@ fn lyapunov_defect<T: Real, const N: usize>(
     let e = m + m.transpose() + SMatrix::<T, N, N>::identity();
     let nf = T::of_f64(N as f64);
     let two = T::one() + T::one();
-    let round = two * (nf + two) * T::EPSILON * ac.norm() * p.norm();
-    let e_bound = e.norm() + round;
+    let round = two * (nf + two) * T::EPSILON * frobenius(ac) * frobenius(p);
+    let e_bound = frobenius(&e) + round;
     if e_bound <= T::one() / two { Some(e_bound) } else { None }
 }
 
@@ -473,7 +484,7 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
         // the stopping tolerance, and replaced by a full Newton step otherwise.
         let chord_d = if chord {
             match lu.solve::<N, 1>([&rhs]) {
-                Some([d]) if d.norm() * d.norm() <= tol * x.norm() * dprev => Some(d),
+                Some([d]) if frobenius(&d) * frobenius(&d) <= tol * frobenius(x) * dprev => Some(d),
                 _ => None,
             }
         } else {
@@ -501,12 +512,11 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
             };
             d
         };
-        let Some(rn) = guarded_step(a, s, q, x, &d, res) else {
+        if !guarded_step(a, s, q, x, &d, res) {
             break;
-        };
-        *res = rn;
+        }
         kept += 1;
-        let (dn, xnrm) = (d.norm(), x.norm());
+        let (dn, xnrm) = (frobenius(&d), frobenius(x));
         if dn <= tol * xnrm {
             break;
         }
@@ -529,7 +539,7 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
 
 /// The partial-pivoting choice for column `col`: the row `>= col` with the largest `|a[(r, col)]|`
 /// and that magnitude.
-pub(crate) fn pivot<T: Real, const N: usize>(a: &SMatrix<T, N, N>, col: usize) -> (usize, T) {
+fn pivot<T: Real, const N: usize>(a: &SMatrix<T, N, N>, col: usize) -> (usize, T) {
     let mut p = col;
     let mut pv = a[(col, col)].abs();
     for r in col + 1..N {
@@ -541,26 +551,27 @@ pub(crate) fn pivot<T: Real, const N: usize>(a: &SMatrix<T, N, N>, col: usize) -
     (p, pv)
 }
 
-/// `x <- sym(x + d)` if that is finite and lowers the relative residual `res` of `x`; the new
-/// residual. `x` is unchanged otherwise (the guard of every refinement step).
+/// `x <- sym(x + d)` and `res` <- its residual, if that is finite and lowers the relative
+/// residual `res` of `x`; `false` leaves both unchanged (the guard of every refinement step).
 pub(crate) fn guarded_step<T: Real, const N: usize>(
     a: &SMatrix<T, N, N>,
     s: &SMatrix<T, N, N>,
     q: &SMatrix<T, N, N>,
     x: &mut SMatrix<T, N, N>,
     d: &SMatrix<T, N, N>,
-    res: &Residual<T, N>,
-) -> Option<Residual<T, N>> {
+    res: &mut Residual<T, N>,
+) -> bool {
     let xn = sym(&(*x + d));
-    if !xn.iter().all(|v| v.finite()) {
-        return None;
+    if !all_finite(&xn) {
+        return false;
     }
     let rn = residual(a, s, q, &xn);
     if !(rn.rel < res.rel) {
-        return None;
+        return false;
     }
     *x = xn;
-    Some(rn)
+    *res = rn;
+    true
 }
 
 /// Inverse by LU with partial pivoting. `None` if a pivot is zero or the result not finite.
@@ -677,6 +688,31 @@ mod tests {
         let direct = residual(&a, &s, &q, &x).rel;
         assert!(direct > 0.0);
         assert_eq!(residual(&ab, &sb, &qb, &xb).unbalanced_rel(&q, &d), direct);
+    }
+
+    /// The residual moved by a change of `A` agrees with a fresh evaluation at the new `A` to
+    /// the rounding of the evaluation (`MOVE_ROUNDING` times `eps` times the denominator of
+    /// the relative residual), for small and large changes.
+    #[test]
+    fn moved_residual_matches_a_fresh_one() {
+        const MOVE_ROUNDING: f64 = 16.0;
+        let a = SMatrix::<f64, 3, 3>::new(-1.3, 2.1, 0.7, 1e-1, -0.2, 5.0, 3.0, -1.0, -7.0);
+        let s = SMatrix::<f64, 3, 3>::new(2.0, 0.1, 0.3, 0.1, 1.0, 0.0, 0.3, 0.0, 5.0);
+        let q = SMatrix::<f64, 3, 3>::new(1.0, 0.0, 0.1, 0.0, 4.0, 0.0, 0.1, 0.0, 9.0);
+        let x = SMatrix::<f64, 3, 3>::new(0.3, 1e-1, 2e-2, 1e-1, 7.0, -1e-2, 2e-2, -1e-2, 1.0);
+        for scale in [1e-8, 1e-4, 1e-1, 1.0] {
+            let da =
+                SMatrix::<f64, 3, 3>::from_fn(|i, j| scale * (1.0 + i as f64 - 0.7 * j as f64));
+            let mut moved = residual(&a, &s, &q, &x);
+            moved.move_by(&da, &x);
+            let fresh = residual(&(a + da), &s, &q, &x);
+            let den = fresh.den_qx + 2.0 * frobenius(&fresh.atx);
+            let tol = MOVE_ROUNDING * f64::EPSILON * den;
+            assert!(frobenius(&(moved.r - fresh.r)) <= tol, "{scale}");
+            assert!(frobenius(&(moved.atx - fresh.atx)) <= tol, "{scale}");
+            assert!((moved.rel - fresh.rel).abs() <= MOVE_ROUNDING * f64::EPSILON, "{scale}");
+            assert_eq!(moved.r, moved.r.transpose());
+        }
     }
 
     #[test]

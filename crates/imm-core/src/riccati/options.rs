@@ -64,12 +64,13 @@ impl<T: Real> Default for Options<T> {
 impl<T: Real> Options<T> {
     /// `true` if every tolerance is finite and >= 0 and the Schur budget is > 0.
     pub(crate) fn valid(&self) -> bool {
-        let ok = |v: T| v.finite() && v >= T::zero();
+        // `&` rather than `&&`: checked on every solve, without a branch per field.
+        let ok = |v: T| v.finite() & (v >= T::zero());
         ok(self.symmetry_tol)
-            && ok(self.imag_axis_tol)
-            && ok(self.residual_tol)
-            && ok(self.refine_tol)
-            && self.max_schur_iterations > 0
+            & ok(self.imag_axis_tol)
+            & ok(self.residual_tol)
+            & ok(self.refine_tol)
+            & (self.max_schur_iterations > 0)
     }
 }
 

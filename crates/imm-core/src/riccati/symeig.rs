@@ -10,10 +10,10 @@
 //! respect to `||X||_2` (`tests` check `100 N eps ||X||_F` against the nonsymmetric QR).
 //! Cost for `N = 4`: about 1.8k instructions, against 5k for the nonsymmetric QR it replaces.
 
-use super::newton::{cholesky_pd, pivot};
+use super::newton::cholesky_pd;
 use super::schur::hessenberg;
 use super::schur::{NoConvergence, Sq};
-use crate::scalar::Real;
+use crate::scalar::{Real, frobenius};
 use nalgebra::{SMatrix, SVector};
 
 /// `sqrt(a^2 + b^2)` without overflow or destructive underflow.
@@ -92,102 +92,112 @@ pub(crate) fn min_eigenvalue<T: Real, const N: usize>(
     Ok(mn * scale)
 }
 
-/// One step of inverse iteration: `(X - shift I)^-1 v`, normalised. Gaussian elimination with
-/// partial pivoting; a pivot below `eps ||X||_F` is replaced by that (the usual treatment: a
-/// singular `X - shift I` only means that `shift` is an eigenvalue). `None` if the result is
-/// zero or not finite.
+/// One step of inverse iteration for a symmetric `x` without pivoting: `(X - shift I)^-1 v`
+/// by `L D L^T` (only the lower triangle of `x` is read), normalised; a pivot of magnitude
+/// below `tiny` (`eps ||X||_F`) is replaced by that (the usual treatment: a singular
+/// `X - shift I` only means that `shift` is an eigenvalue). A third of the work of pivoted
+/// elimination, and stable when `shift` is at most slightly above the smallest eigenvalue (the use in
+/// [`min_eigenvalue_near`]): by Cauchy interlacing every leading principal submatrix of
+/// `X - shift I` then has its eigenvalues at or above `lambda_min - shift`, so the pivots are
+/// those of an (almost) semidefinite Cholesky factorisation. Elsewhere the result may be
+/// poor, which only makes the certificate that follows fail. `None` if the result is zero or
+/// not finite.
+// Inlined on hosts (the tick's speed), shared on bare-metal targets (flash), as `frobenius`.
+#[cfg_attr(not(target_os = "none"), inline(always))]
 pub(crate) fn inverse_step<T: Real, const N: usize>(
     x: &SMatrix<T, N, N>,
     shift: T,
     v: &SVector<T, N>,
+    tiny: T,
 ) -> Option<SVector<T, N>> {
-    let mut a = *x;
-    for i in 0..N {
-        a[(i, i)] -= shift;
-    }
-    let tiny = x.norm() * T::EPSILON;
-    let mut b = *v;
-    for col in 0..N {
-        let (p, pv) = pivot(&a, col);
-        if p != col {
-            a.swap_rows(p, col);
-            b.swap_rows(p, col);
+    // l[i][j] (j < i): the unit lower factor; d: the pivots; y: the forward solution.
+    let mut l = [[T::zero(); N]; N];
+    let mut d = [T::zero(); N];
+    let mut y = *v;
+    for j in 0..N {
+        let mut dj = x[(j, j)] - shift;
+        for k in 0..j {
+            dj -= l[j][k] * l[j][k] * d[k];
         }
-        if !(pv > tiny) {
-            a[(col, col)] = tiny;
+        if !(dj.abs() > tiny) {
+            dj = tiny;
         }
-        let inv = T::one() / a[(col, col)];
-        for r in col + 1..N {
-            let f = a[(r, col)] * inv;
-            for cc in col + 1..N {
-                let u = a[(col, cc)];
-                a[(r, cc)] -= f * u;
+        d[j] = dj;
+        let inv = T::one() / dj;
+        for i in j + 1..N {
+            let mut w = x[(i, j)];
+            for k in 0..j {
+                w -= l[i][k] * l[j][k] * d[k];
             }
-            let bc = b[col];
-            b[r] -= f * bc;
+            l[i][j] = w * inv;
         }
-    }
-    for i in (0..N).rev() {
-        let mut w = b[i];
-        for j in i + 1..N {
-            w -= a[(i, j)] * b[j];
+        let mut yj = y[j];
+        for k in 0..j {
+            yj -= l[j][k] * y[k];
         }
-        b[i] = w / a[(i, i)];
+        y[j] = yj;
     }
-    let n = b.norm();
-    if n.finite() && n > T::zero() { Some(b / n) } else { None }
+    for j in (0..N).rev() {
+        let mut w = y[j] / d[j];
+        for i in j + 1..N {
+            w -= l[i][j] * y[i];
+        }
+        y[j] = w;
+    }
+    let n = frobenius(&y);
+    if n.finite() && n > T::zero() { Some(y / n) } else { None }
 }
 
-/// Rayleigh-quotient steps of [`min_eigenvalue_near`]: the iteration converges cubically, so two
-/// take an eigenvector error of 1e-4 (a control tick's change) to the round-off level.
+/// Rayleigh-quotient steps of [`min_eigenvalue_near`] at most: the iteration converges
+/// cubically, so one takes an eigenvector error of 1e-4 (a control tick's change) to a
+/// Rayleigh quotient at the round-off level; the second is for larger changes.
 pub(crate) const RQI_STEPS: usize = 2;
 
 /// The smallest eigenvalue of the symmetric `x`, certified, from an approximate eigenvector
 /// `v` of it (unit length; for instance the previous control tick's); `v` is replaced by the
 /// improved one. `None` when the certificate fails (use [`min_eigenvalue`]).
 ///
-/// Up to [`RQI_STEPS`] Rayleigh-quotient-iteration steps (`w <- (X - rho I)^-1 w` normalised,
-/// `rho = w^T X w`, from `w = v`), until `r = ||X w - rho w|| <= delta`. Some eigenvalue of `X`
-/// lies within `r` of `rho` (symmetric `X`). With `delta = 16 N eps ||X||_F`, `r <= delta` is
-/// required, and `X - sigma I`, `sigma = rho - r - delta`, must pass the Cholesky test with
-/// Demmel's backward-error margin (as in the Lyapunov certificate), which proves every
-/// eigenvalue above `sigma`. So `|rho - lambda_min| <= r + delta` plus the rounding of `r`
-/// (a few `N eps ||X||`): within `40 N eps ||X||_F`. Cost at `N = 4`: about half of
-/// [`min_eigenvalue`]'s.
+/// Rayleigh-quotient iteration (`w <- (X - rho I)^-1 w` normalised, `rho = w^T X w`, from
+/// `w = v`; [`inverse_step`]), at most [`RQI_STEPS`] steps, each followed by the
+/// certificate: with `delta = 32 N eps ||X||_F`, `X - sigma I`, `sigma = rho - delta`, must
+/// pass the Cholesky test with Demmel's backward-error margin (as in the Lyapunov
+/// certificate), which proves every eigenvalue above `sigma`, while the Rayleigh quotient is
+/// never below `lambda_min` (up to its rounding, a few `N eps ||X||`). So
+/// `|rho - lambda_min| <= delta` plus that rounding: within `40 N eps ||X||_F`, whatever `v`
+/// was. The test passes once `rho - lambda_min` is below about `delta / 2`, which one step
+/// reaches from a tick's change of `v`. Cost at `N = 4`: a sixth of [`min_eigenvalue`]'s.
+#[cfg_attr(not(target_os = "none"), inline(always))]
 pub(crate) fn min_eigenvalue_near<T: Real, const N: usize>(
     x: &SMatrix<T, N, N>,
     v: &mut SVector<T, N>,
 ) -> Option<T> {
     let nf = T::of_f64(N as f64);
-    let delta = T::of_f64(16.0) * nf * T::EPSILON * x.norm();
-    let (mut w, mut rho, mut r) = (*v, v.dot(&(x * *v)), T::MAX);
-    for _ in 0..RQI_STEPS {
-        w = inverse_step(x, rho, &w)?;
-        let xw = x * w;
-        rho = w.dot(&xw);
-        r = (xw - w * rho).norm();
-        if r <= delta {
-            break;
-        }
-    }
-    if !(r <= delta && rho.finite()) {
-        return None;
-    }
-    let sigma = rho - r - delta;
-    let mut m = *x;
-    let mut dmax = T::zero();
-    for i in 0..N {
-        m[(i, i)] -= sigma;
-        if m[(i, i)].abs() > dmax {
-            dmax = m[(i, i)].abs();
-        }
-    }
+    let xnorm = frobenius(x);
+    let delta = T::of_f64(32.0) * nf * T::EPSILON * xnorm;
     let two = T::one() + T::one();
-    if !cholesky_pd(&m, two * nf * (nf + T::one()) * T::EPSILON * dmax) {
-        return None;
+    let chol_margin = two * nf * (nf + T::one()) * T::EPSILON;
+    let (mut w, mut rho) = (*v, v.dot(&(x * *v)));
+    for _ in 0..RQI_STEPS {
+        w = inverse_step(x, rho, &w, xnorm * T::EPSILON)?;
+        rho = w.dot(&(x * w));
+        if !rho.finite() {
+            return None;
+        }
+        let sigma = rho - delta;
+        let mut m = *x;
+        let mut dmax = T::zero();
+        for i in 0..N {
+            m[(i, i)] -= sigma;
+            if m[(i, i)].abs() > dmax {
+                dmax = m[(i, i)].abs();
+            }
+        }
+        if cholesky_pd(&m, chol_margin * dmax) {
+            *v = w;
+            return Some(rho);
+        }
     }
-    *v = w;
-    Some(rho)
+    None
 }
 
 /// Eigenvalues (unordered, in `d`) of the symmetric tridiagonal matrix with diagonal `d` and
@@ -302,8 +312,9 @@ mod tests {
             let x = (m + m.transpose()) * 0.5 * 10f64.powi(k % 9 - 4);
             let want = min_eigenvalue(&x).ok().unwrap();
             // The exact eigenvector of the minimum, perturbed; and an arbitrary vector.
-            let mut good = inverse_step(&x, want, &SVector::repeat(0.5)).unwrap();
-            good = inverse_step(&x, want, &good).unwrap();
+            let tiny = x.norm() * f64::EPSILON;
+            let mut good = inverse_step(&x, want, &SVector::repeat(0.5), tiny).unwrap();
+            good = inverse_step(&x, want, &good, tiny).unwrap();
             let p = SVector::<f64, 4>::from_fn(|_, _| lcg(&mut seed) * 1e-3);
             for mut v in [(good + p).normalize(), SVector::<f64, 4>::repeat(0.5)] {
                 total += 1;

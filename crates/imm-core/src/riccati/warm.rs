@@ -28,7 +28,7 @@
 //!    `||E||_F <= 1/2`, computed exactly rather than bounded; after a failed check the
 //!    refresh of step 3 is tried once). The closed-loop eigenvalues are computed only with
 //!    `Options::closed_loop_eigenvalues` (else the certified bound is reported). `min_eig_x`
-//!    comes from two Rayleigh-quotient steps from the stored eigenvector, certified by a
+//!    comes from a Rayleigh-quotient step (two if needed) from the stored eigenvector, certified by a
 //!    Cholesky test (within `40 N eps ||X||_F`; `symeig::min_eigenvalue_near`), else from the
 //!    tridiagonal QL iteration of a cold solve.
 //! 5. Anything else, or no stored state (first call, after [`Refiner::reset`]), runs
@@ -44,8 +44,8 @@ use super::hamiltonian::{self, Balanced};
 use super::newton::{
     Certificate, LyapLu, Residual, guarded_step, hurwitz_certificate, pack, residual, sym, unpack,
 };
-use super::{Options, RiccatiError, Solution, accept, solve_care, validate};
-use crate::scalar::{Real, all_finite, c};
+use super::{Options, RiccatiError, Solution, ValidWeights, accept, solve_care, validate_with};
+use crate::scalar::{Real, all_finite, c, frobenius};
 use nalgebra::{SMatrix, SVector};
 
 /// Chord steps end once the relative residual is at most this fraction of `residual_tol`.
@@ -116,8 +116,7 @@ impl<T: Real, const N: usize, const MM: usize> KeptOperator<T, N, MM> {
         hurwitz_certificate(&ac, &p)?;
         let linv = inverse_operator::<T, N, MM>(&lu)?;
         if let Some(res) = res {
-            if let Some(rn) = step(bal, xb, &dx, res) {
-                *res = rn;
+            if step(bal, xb, &dx, res) {
                 *kept += 1;
             }
         }
@@ -163,13 +162,13 @@ impl<T: Real, const N: usize, const MM: usize> KeptOperator<T, N, MM> {
             let Some(dx) = apply::<T, N, MM>(&self.linv, &(-res.r)) else {
                 return true;
             };
-            let Some(rn) = step(bal, xb, &dx, res) else {
+            let before = res.rel;
+            if !step(bal, xb, &dx, res) {
                 return true;
-            };
-            let ratio = rn.rel / res.rel;
-            *res = rn;
+            }
+            let ratio = res.rel / before;
             *kept += 1;
-            if dx.norm() <= stop.refine_tol * xb.norm() {
+            if frobenius(&dx) <= stop.refine_tol * frobenius(xb) {
                 return false;
             }
             if stop.refresh_ratio.is_some_and(|r| !(ratio <= r)) {
@@ -193,6 +192,11 @@ struct State<T, const N: usize, const MM: usize> {
     xb: SMatrix<T, N, N>,
     /// Unit eigenvector of the smallest eigenvalue of the last `X` (for `min_eig_x`).
     v_min: SVector<T, N>,
+    /// The balanced `A` of the last call and the residual of `xb` on it (if `has_res`): with
+    /// the same weights, the next call's first residual is this one moved by the change of `A`.
+    ab: SMatrix<T, N, N>,
+    res: Residual<T, N>,
+    has_res: bool,
 }
 
 /// Warm-started Riccati refinement that keeps its factorisation between calls (see the
@@ -205,6 +209,7 @@ struct State<T, const N: usize, const MM: usize> {
 pub struct Refiner<T, const N: usize, const MM: usize> {
     state: Option<State<T, N, MM>>,
     last: RefineKind,
+    weights: Option<ValidWeights<T, N>>,
 }
 
 impl<T: Real, const N: usize, const MM: usize> Default for Refiner<T, N, MM> {
@@ -216,7 +221,7 @@ impl<T: Real, const N: usize, const MM: usize> Default for Refiner<T, N, MM> {
 impl<T: Real, const N: usize, const MM: usize> Refiner<T, N, MM> {
     /// An empty refiner: its first [`Self::refine`] is a cold solve.
     pub const fn new() -> Self {
-        Self { state: None, last: RefineKind::Cold }
+        Self { state: None, last: RefineKind::Cold, weights: None }
     }
 
     /// Forgets the stored state: the next call is a cold solve.
@@ -254,9 +259,9 @@ impl<T: Real, const N: usize, const MM: usize> Refiner<T, N, MM> {
         if lyapunov_unknowns(N) != MM {
             return Err(RiccatiError::UnsupportedDimension);
         }
-        let (s, q) = validate(a, s, q, opts)?;
+        let (s, q, same_weights) = validate_with(a, s, q, opts, &mut self.weights)?;
         if let Some(state) = self.state.as_mut() {
-            if let Some((sol, kind)) = state.chord(a, &s, &q, opts) {
+            if let Some((sol, kind)) = state.chord(a, &s, &q, same_weights, opts) {
                 self.last = kind;
                 return Ok(sol);
             }
@@ -282,21 +287,28 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
         let mut xb = sym(&SMatrix::from_fn(|i, j| x[(i, j)] * bal.d[i] * bal.d[j]));
         let op = KeptOperator::factorise(&bal, &mut xb, None, &mut 0)?;
         let v_min = SVector::<T, N>::repeat(T::one()).normalize();
-        Some(Self { op, xb, v_min })
+        let res = residual(&bal.a, &bal.s, &bal.q, &xb);
+        Some(Self { op, xb, v_min, ab: bal.a, res, has_res: false })
     }
 
-    /// Steps 1-4 of the module documentation; `None` sends the caller to the cold solve. The
-    /// state is updated only on success.
+    /// Steps 1-4 of the module documentation, in place; `None` sends the caller to the cold
+    /// solve, which replaces the state (it is then left half-updated).
     fn chord(
         &mut self,
         a: &SMatrix<T, N, N>,
         s: &SMatrix<T, N, N>,
         q: &SMatrix<T, N, N>,
+        same_weights: bool,
         opts: &Options<T>,
     ) -> Option<(Solution<T, N>, RefineKind)> {
         let bal = self.op.balanced(a, s, q)?;
-        let mut xb = self.xb;
-        let mut res = residual(&bal.a, &bal.s, &bal.q, &xb);
+        if self.has_res && same_weights {
+            self.res.move_by(&(bal.a - self.ab), &self.xb);
+        } else {
+            self.res = residual(&bal.a, &bal.s, &bal.q, &self.xb);
+        }
+        self.has_res = false;
+        let (xb, res) = (&mut self.xb, &mut self.res);
         let target = opts.residual_tol * c::<T>(CHORD_TARGET_FRACTION);
         let stop = ChordStop {
             max_steps: MAX_CHORD_STEPS,
@@ -305,28 +317,27 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
             refine_tol: opts.refine_tol,
         };
         let mut kept = 0u8;
-        let slow = self.op.chord(&bal, &mut xb, &mut res, &mut kept, &stop);
+        let slow = self.op.chord(&bal, xb, res, &mut kept, &stop);
         // A refreshed operator replaces the kept one only if the call succeeds.
         let mut fresh = None;
         if slow || res.rel > target {
-            fresh = Some(KeptOperator::factorise(&bal, &mut xb, Some(&mut res), &mut kept)?);
+            fresh = Some(KeptOperator::factorise(&bal, xb, Some(res), &mut kept)?);
         }
-        let mut ac = bal.a - bal.s * xb;
+        let mut ac = bal.a - bal.s * *xb;
         let mut bound = fresh.as_ref().unwrap_or(&self.op).bound(&ac);
         if bound.is_none() && fresh.is_none() {
             // The kept P does not reach this closed loop: a new factorisation here.
-            let op = KeptOperator::factorise(&bal, &mut xb, Some(&mut res), &mut kept)?;
-            ac = bal.a - bal.s * xb;
+            let op = KeptOperator::factorise(&bal, xb, Some(res), &mut kept)?;
+            ac = bal.a - bal.s * *xb;
             bound = op.bound(&ac);
             fresh = Some(op);
         }
         bound?;
-        let mut v_min = self.v_min;
         let sol =
-            accept(q, &bal, &xb, &res, kept, T::one(), None, bound, &ac, Some(&mut v_min), opts)
+            accept(q, &bal, xb, res, kept, T::one(), None, bound, &ac, Some(&mut self.v_min), opts)
                 .ok()?;
-        self.xb = xb;
-        self.v_min = v_min;
+        self.ab = bal.a;
+        self.has_res = true;
         let kind = match fresh {
             Some(op) => {
                 self.op = op;
@@ -343,8 +354,8 @@ fn step<T: Real, const N: usize>(
     bal: &Balanced<T, N>,
     xb: &mut SMatrix<T, N, N>,
     dx: &SMatrix<T, N, N>,
-    res: &Residual<T, N>,
-) -> Option<Residual<T, N>> {
+    res: &mut Residual<T, N>,
+) -> bool {
     guarded_step(&bal.a, &bal.s, &bal.q, xb, dx, res)
 }
 
