@@ -2,16 +2,19 @@
 # Instructions per Riccati solve (callgrind) for the benchmark's IMM case: cold (riccati/n4_f64),
 # warm (riccati/n4_f64_warm, the Refiner along the stroke), warm_newton and warm_default
 # (refine_care), and one whole vd1 every-tick run. Needs valgrind.
-#   scripts/profile_riccati.sh [reps]     (default 1000 solves per mode)
+#   scripts/profile_riccati.sh [reps]     (default 10000 solves per mode)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-REPS=${1:-1000}
+REPS=${1:-10000}
 cargo build --release --example riccati_profile
 BIN=target/release/examples/riccati_profile
 OUT=$(mktemp -d)
-base=$(valgrind --tool=callgrind --callgrind-out-file="$OUT/base" "$BIN" cold 0 2>&1 | sed -n 's/.*Collected : //p')
+count() { valgrind --tool=callgrind --callgrind-out-file="$OUT/cg" "$BIN" "$@" 2>&1 | sed -n 's/.*Collected : //p'; }
 for mode in cold warm warm_newton warm_default; do
-    total=$(valgrind --tool=callgrind --callgrind-out-file="$OUT/$mode" "$BIN" "$mode" "$REPS" 2>&1 | sed -n 's/.*Collected : //p')
+    # The same mode with no repetition as the baseline: its set-up (the design point's cold
+    # solve, the stroke's linearisations) is not counted.
+    base=$(count "$mode" 0)
+    total=$(count "$mode" "$REPS")
     echo "$mode: $(( (total - base) / REPS )) instructions per solve"
 done
 total=$(valgrind --tool=callgrind --callgrind-out-file="$OUT/vd1" "$BIN" vd1 2>&1 | sed -n 's/.*Collected : //p')

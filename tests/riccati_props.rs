@@ -40,6 +40,15 @@ fn f32_rounding<const N: usize>(
 /// `eps` times the eigenvalue condition number; the random problems here stay below 1e4).
 const EIGENVALUE_SLACK: f64 = 1e-10;
 
+/// The precision an `X` was solved in, which sets the residual it is held to.
+#[derive(Clone, Copy)]
+enum Solved {
+    /// [`RESIDUAL_F64`].
+    F64,
+    /// [`RESIDUAL_F32`] plus [`f32_rounding`].
+    F32,
+}
+
 /// Independent verification of a returned X (in f64): residual and closed-loop stability.
 /// Returns the largest real part of the eigenvalues of `A - S X`.
 fn verify<const N: usize>(
@@ -47,32 +56,13 @@ fn verify<const N: usize>(
     s: &SMatrix<f64, N, N>,
     q: &SMatrix<f64, N, N>,
     x: &SMatrix<f64, N, N>,
-    tol: f64,
+    solved: Solved,
     what: &str,
 ) -> f64 {
-    verify_with(a, s, q, x, tol, 0.0, what)
-}
-
-/// [`verify`] of an `X` solved in f32: `slack` ([`f32_rounding`]) is allowed on top of `tol`.
-fn verify_f32<const N: usize>(
-    a: &SMatrix<f64, N, N>,
-    s: &SMatrix<f64, N, N>,
-    q: &SMatrix<f64, N, N>,
-    x: &SMatrix<f64, N, N>,
-    what: &str,
-) -> f64 {
-    verify_with(a, s, q, x, RESIDUAL_F32, f32_rounding(a, s, q, x), what)
-}
-
-fn verify_with<const N: usize>(
-    a: &SMatrix<f64, N, N>,
-    s: &SMatrix<f64, N, N>,
-    q: &SMatrix<f64, N, N>,
-    x: &SMatrix<f64, N, N>,
-    tol: f64,
-    slack: f64,
-    what: &str,
-) -> f64 {
+    let (tol, slack) = match solved {
+        Solved::F64 => (RESIDUAL_F64, 0.0),
+        Solved::F32 => (RESIDUAL_F32, f32_rounding(a, s, q, x)),
+    };
     let r = a.transpose() * x + x * a - x * s * x + q;
     let den = q.norm() + 2.0 * (a.transpose() * x).norm() + (x * s * x).norm();
     let allowed = tol * den.max(f64::MIN_POSITIVE) + slack;
@@ -114,18 +104,18 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     // LQR form.
     let s = lqr_quadratic(&b, &SMatrix::<f64, M, M>::identity()).unwrap();
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
-        verify(&a, &s, &q, &sol.x, RESIDUAL_F64, "cold LQR");
+        verify(&a, &s, &q, &sol.x, Solved::F64, "cold LQR");
         assert!(sol.diagnostics.max_re_closed_loop < 0.0);
         // Warm start from a perturbed solution.
         if let Ok(w) = refine_care(&a, &s, &q, &(sol.x * 1.01), &o) {
-            verify(&a, &s, &q, &w.x, RESIDUAL_F64, "refine_care");
+            verify(&a, &s, &q, &w.x, Solved::F64, "refine_care");
         }
         // The same without the closed-loop eigenvalues: the certified bound (or, after a cold
         // fallback, the eigenvalue itself) is at least the largest real part, up to the
         // accuracy of the independent eigenvalues.
         let lean = Options { closed_loop_eigenvalues: false, ..o };
         if let Ok(w) = refine_care(&a, &s, &q, &(sol.x * 1.01), &lean) {
-            let max_re = verify(&a, &s, &q, &w.x, RESIDUAL_F64, "refine_care lean");
+            let max_re = verify(&a, &s, &q, &w.x, Solved::F64, "refine_care lean");
             let bound = w.diagnostics.max_re_closed_loop;
             let slack = EIGENVALUE_SLACK * (a - s * w.x).norm();
             assert!(bound < 0.0 && max_re <= bound + slack, "max Re {max_re} > bound {bound}");
@@ -134,12 +124,12 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     // Indefinite (H-infinity) form; then a hinted solve of a nearby problem.
     let s = hinf_quadratic(&b, 1.0, rho, &SMatrix::<f64, N, N>::identity()).unwrap();
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
-        verify(&a, &s, &q, &sol.x, RESIDUAL_F64, "cold H-inf");
+        verify(&a, &s, &q, &sol.x, Solved::F64, "cold H-inf");
         let mut hints = SolveHints::<f64, N, MM>::new();
         hints.eigenvalues = Some(sol.diagnostics.stable_eigenvalues);
         let a2 = a * 1.001;
         if let Ok(h) = solve_care_hinted(&a2, &s, &q, &mut hints, &o) {
-            verify(&a2, &s, &q, &h.x, RESIDUAL_F64, "hinted");
+            verify(&a2, &s, &q, &h.x, Solved::F64, "hinted");
         }
     }
     // A warm start with memory along small and large changes of A: every X it returns is
@@ -148,13 +138,13 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     for f in [1.0, 1.001, 1.0005, 1.01, 0.5, 1.0, -1.0] {
         let af = a * f;
         if let Ok(w) = refiner.refine(&af, &s, &q, &o) {
-            verify(&af, &s, &q, &w.x, RESIDUAL_F64, "Refiner");
+            verify(&af, &s, &q, &w.x, Solved::F64, "Refiner");
         }
     }
     // f32: verified in f64 with the f32 tolerance.
     let (a32, s32, q32) = (a.cast::<f32>(), s.cast::<f32>(), q.cast::<f32>());
     if let Ok(sol) = solve_care(&a32, &s32, &q32, &Options::default()) {
-        verify_f32(&a32.cast(), &s32.cast(), &q32.cast(), &sol.x.cast(), "cold f32");
+        verify(&a32.cast(), &s32.cast(), &q32.cast(), &sol.x.cast(), Solved::F32, "cold f32");
     }
 }
 

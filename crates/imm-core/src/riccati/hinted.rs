@@ -4,6 +4,8 @@
 //! [`solve_care_hinted`] computes what [`solve_care`] computes: the Hamiltonian's real Schur
 //! form, the eigenvector basis of its stable subspace and `X = X2 X1^-1`, refined and accepted
 //! by the same checks. The hints change what these steps cost:
+//! - validation: `S` and `Q` are checked only when they differ from the last solve's (equal
+//!   inputs pass equal checks; `A` is checked every time);
 //! - balancing: the previous solve's power-of-two `D` (an exact similarity for any data; a cold
 //!   solve chooses it afresh);
 //! - QR shifts: the first shift of each deflation window is the nearest of the previous stable

@@ -9,8 +9,12 @@
 //! factorisation.
 //!
 //! # Algorithm ([`Refiner::refine`])
-//! 1. Validate the data as [`solve_care`] does; scale it with the stored power-of-two
-//!    balancing `D` (an exact similarity, whatever data it was chosen for).
+//! 1. Validate the data as [`solve_care`] does (`S` and `Q` only when they differ from the
+//!    last call's: equal inputs pass equal checks); scale it with the stored power-of-two
+//!    balancing `D` (an exact similarity, whatever data it was chosen for). The residual of
+//!    the stored `X` on the new data is the stored one moved by the change of `A`,
+//!    `R + dA^T X + X dA` (one product instead of three; rounding as a fresh evaluation's),
+//!    when the weights are the last call's, else evaluated afresh.
 //! 2. Chord (simplified Newton) steps from the stored `X`: solve
 //!    `Ac0^T D + D Ac0 = -R(X)` with the stored inverse operator (`Ac0` the closed loop at the
 //!    last factorisation), `X <- X + D`, each kept only if the relative residual falls. The chord
@@ -202,8 +206,8 @@ struct State<T, const N: usize, const MM: usize> {
 /// Warm-started Riccati refinement that keeps its factorisation between calls (see the
 /// [module documentation](self)). `MM` must be [`lyapunov_unknowns`]`(N)`.
 ///
-/// Memory: one `MM x MM` array and a few `N x N` ones (1,136 bytes for `f64` at `N = 4`,
-/// 11,536 at `N = 8`; `size_of` is printed by the tracker's `memory_footprint` test). No
+/// Memory: one `MM x MM` array and a dozen `N x N` ones (1,936 bytes for `f64` at `N = 4`,
+/// 14,640 at `N = 8`; `size_of` is printed by the tracker's `memory_footprint` test). No
 /// allocation; a refresh uses an LU factorisation on the stack.
 #[derive(Clone, Copy, Debug)]
 pub struct Refiner<T, const N: usize, const MM: usize> {
