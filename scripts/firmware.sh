@@ -16,9 +16,8 @@ REPORT=$ROOT/target/firmware-report.txt
 QEMU_TIMEOUT=${QEMU_TIMEOUT:-120}
 HOST_PROFILE=${HOST_PROFILE:-dev}
 FW_FEATURES=${FW_FEATURES:-}
-# The host reference builds with the workspace's default features, so that after `cargo test
-# --workspace` (scripts/test.sh) it is already compiled (a feature set of its own would
-# recompile nalgebra and the rest for it).
+# The host reference is built as `cargo test --workspace` (scripts/test.sh) builds it, so that
+# it is already compiled there (a feature set of its own would recompile faer and the rest).
 
 # Two comparisons of rmse_v per policy (justification: examples/firmware/README.md,
 # "Host comparison"):
@@ -113,8 +112,12 @@ SIZE_REPORT=$(
 )
 printf '%s\n' "$SIZE_REPORT"
 
-step "host reference (cargo run --profile $HOST_PROFILE --example firmware_reference)"
-HOST_OUT=$(cargo run --quiet --profile "$HOST_PROFILE" --example firmware_reference)
+step "host reference (cargo build --workspace --profile $HOST_PROFILE --example firmware_reference)"
+# `--workspace`: the feature set `cargo test --workspace` built everything with (a `cargo run`
+# of the root package alone resolves other features and rebuilds faer and the rest).
+cargo build --quiet --workspace --profile "$HOST_PROFILE" --example firmware_reference
+HOST_DIR=$([ "$HOST_PROFILE" = dev ] && echo debug || echo "$HOST_PROFILE")
+HOST_OUT=$("${CARGO_TARGET_DIR:-$ROOT/target}/$HOST_DIR/examples/firmware_reference")
 printf '%s\n' "$HOST_OUT"
 
 step "checks"

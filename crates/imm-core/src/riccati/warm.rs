@@ -291,8 +291,9 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
         let mut xb = sym(&SMatrix::from_fn(|i, j| x[(i, j)] * bal.d[i] * bal.d[j]));
         let op = KeptOperator::factorise(&bal, &mut xb, None, &mut 0)?;
         let v_min = SVector::<T, N>::repeat(T::one()).normalize();
+        // The residual of `xb` on this call's data: the next call with the same weights moves it.
         let res = residual(&bal.a, &bal.s, &bal.q, &xb);
-        Some(Self { op, xb, v_min, ab: bal.a, res, has_res: false })
+        Some(Self { op, xb, v_min, ab: bal.a, res, has_res: true })
     }
 
     /// Steps 1-4 of the module documentation, in place; `None` sends the caller to the cold
