@@ -19,54 +19,19 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imm_control::core::riccati::{
-    Options, Refiner, hinf_quadratic, lqr_quadratic, lyapunov_unknowns, min_rho, refine_care,
-    solve_care,
+    Options, Refiner, lqr_quadratic, lyapunov_unknowns, min_rho, refine_care, solve_care,
 };
-use imm_control::core::{ImmParams, ImmServo, StateScaling};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SMatrix;
 use std::hint::black_box;
 
-fn imm(x: SVector<f64, 4>) -> (SMatrix<f64, 4, 4>, SMatrix<f64, 4, 1>) {
-    let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
-    let lin = StateScaling::<f64, 4>::imm_default().scale_linearization(&plant.jacobian(&x));
-    (lin.a, lin.b)
-}
-
-/// The A matrices of 101 operating points one control tick apart along a stroke: from the
-/// benchmark's design point in steps of its change to the neighbouring point (0.03 rad/s,
-/// 1 kPa, 0.05 mm, 0.1 mm/s: 0.5 ms at 100 mm/s).
-fn stroke() -> Vec<SMatrix<f64, 4, 4>> {
-    let x0 = SVector::from([51.87, 3.097e6, 0.05, 0.1]);
-    let dx = SVector::from([0.03, 1e3, 5e-5, 1e-4]);
-    (0..=100).map(|k| imm(x0 + dx * f64::from(k)).0).collect()
-}
-
-/// An index walking `0..len` there and back (0, 1, .., len-1, len-2, .., 0, 1, ..): every step
-/// is to a neighbour.
-#[derive(Default)]
-struct Walk {
-    at: usize,
-    back: bool,
-}
-
-impl Walk {
-    fn next(&mut self, len: usize) -> usize {
-        if self.back && self.at == 0 {
-            self.back = false;
-        } else if !self.back && self.at + 1 == len {
-            self.back = true;
-        }
-        self.at = if self.back { self.at - 1 } else { self.at + 1 };
-        self.at
-    }
-}
+#[path = "support/imm_case.rs"]
+mod imm_case;
+use imm_case::{Walk, design, imm, stroke};
 
 fn bench(c: &mut Criterion) {
-    let (a, b) = imm(SVector::from([51.87, 3.097e6, 0.05, 0.1]));
-    let (a2, _) = imm(SVector::from([51.9, 3.098e6, 0.05005, 0.1001]));
-    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+    let (a, a2, s, q) = design();
+    let (_, b) = imm(imm_case::X0.into());
     let n = SMatrix::<f64, 4, 4>::identity();
-    let s = hinf_quadratic(&b, 0.1, 15.0, &n).unwrap();
     let o = Options::default();
     let one_step = Options { max_refinement_steps: 1, ..Options::default() };
     let mut g = c.benchmark_group("riccati");

@@ -8,27 +8,19 @@
 //! one `closed_loop/vd1_every_tick` run.
 
 use imm_control::core::riccati::{
-    Options, RefineKind, Refiner, hinf_quadratic, lyapunov_unknowns, refine_care, solve_care,
+    Options, RefineKind, Refiner, lyapunov_unknowns, refine_care, solve_care,
 };
-use imm_control::core::{ImmParams, ImmServo, StateScaling};
-use nalgebra::{SMatrix, SVector};
 use std::hint::black_box;
 
-fn imm(x: SVector<f64, 4>) -> (SMatrix<f64, 4, 4>, SMatrix<f64, 4, 1>) {
-    let plant = ImmServo::new(ImmParams::<f64>::default()).expect("default parameters are valid");
-    let lin = StateScaling::<f64, 4>::imm_default().scale_linearization(&plant.jacobian(&x));
-    (lin.a, lin.b)
-}
+#[path = "../benches/support/imm_case.rs"]
+mod imm_case;
+use imm_case::{Walk, design, stroke};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let mode = args.get(1).map(String::as_str).unwrap_or("cold");
     let reps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1000);
-    let (a, b) = imm(SVector::from([51.87, 3.097e6, 0.05, 0.1]));
-    let (a2, _) = imm(SVector::from([51.9, 3.098e6, 0.05005, 0.1001]));
-    let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
-    let s =
-        hinf_quadratic(&b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).expect("valid weights");
+    let (a, a2, s, q) = design();
     let o = Options::default();
     // The options of `riccati/n4_f64_warm` and `_warm_newton` (the controller's warm policy).
     let one_step = Options { max_refinement_steps: 1, ..o };
@@ -45,20 +37,13 @@ fn main() {
     let mut steps = 0u32;
     if mode == "warm" {
         // The stroke of `riccati/n4_f64_warm`: 101 points one tick apart, walked there and back.
-        let x0 = SVector::from([51.87, 3.097e6, 0.05, 0.1]);
-        let dx = SVector::from([0.03, 1e3, 5e-5, 1e-4]);
-        let stroke: Vec<_> = (0..=100).map(|k| imm(x0 + dx * f64::from(k)).0).collect();
+        let stroke = stroke();
         let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
         refiner.refine(&stroke[0], &s, &q, &warm).expect("solvable");
-        let (mut at, mut back) = (0usize, false);
+        let mut walk = Walk::default();
         let mut kinds = [0u32; 3];
         for _ in 0..reps {
-            if back && at == 0 {
-                back = false;
-            } else if !back && at + 1 == stroke.len() {
-                back = true;
-            }
-            at = if back { at - 1 } else { at + 1 };
+            let at = walk.next(stroke.len());
             let sol = refiner.refine(black_box(&stroke[at]), black_box(&s), black_box(&q), &warm);
             steps += u32::from(sol.expect("solvable").diagnostics.refinement_steps);
             kinds[match refiner.last_kind() {

@@ -109,7 +109,9 @@ def test_sweep_releases_the_gil() -> None:
         time.sleep(0.05)
         before = counter[0]
         t0 = time.perf_counter()
-        ic.sweep(scn, {"mt": (40.0, 60.0)}, samples=64, seed=1)
+        # 256 runs: 0.44 s here, so that the check below has margin as the solver gets
+        # faster (64 runs took 0.13-0.18 s once the warm path got cheaper).
+        ic.sweep(scn, {"mt": (40.0, 60.0)}, samples=256, seed=1)
         elapsed = time.perf_counter() - t0
         during = counter[0] - before
     finally:
