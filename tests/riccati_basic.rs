@@ -277,6 +277,49 @@ fn changed_weights_are_checked_again() {
     assert_eq!(err, RiccatiError::NonFinite);
 }
 
+/// The Refiner's predictor (the quadratic through its last corrected solutions): along a
+/// smooth stroke most calls need no chord step at all; a reversal of the stroke and noisy
+/// operating points (where the extrapolation is worse than the last solution) still give the
+/// cold solution, within the chord target.
+#[test]
+fn refiner_prediction_follows_a_stroke_and_survives_reversal_and_noise() {
+    use imm_control::core::riccati::{RefineKind, Refiner, lyapunov_unknowns};
+    let q = design_q();
+    let o = Options { closed_loop_eigenvalues: false, ..Options::default() };
+    let mut r = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+    // Ticks of 0.05 % of the stroke up and back down, then 100 noisy ticks around t = 0.05
+    // (uniform noise of +-0.025 % of the stroke, a deterministic LCG).
+    let mut t_of = Vec::new();
+    t_of.extend((0..120).map(|k| f64::from(k) / 2000.0));
+    t_of.extend((0..120).rev().map(|k| f64::from(k) / 2000.0));
+    let mut seed = 12345u64;
+    for _ in 0..100 {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let u = (seed >> 11) as f64 / (1u64 << 53) as f64;
+        t_of.push(0.05 + (u - 0.5) * 5e-4);
+    }
+    let (mut zero_step, mut worst) = ([0usize; 2], 0.0f64);
+    for (k, &t) in t_of.iter().enumerate() {
+        let (a, s) = stroke_problem(t);
+        let got = r.refine(&a, &s, &q, &o).unwrap();
+        let cold = solve_care(&a, &s, &q, &o).unwrap();
+        assert!(got.diagnostics.residual <= o.residual_tol * CHORD_FRACTION, "{k}");
+        let e = rel_err(&got.x, &cold.x);
+        assert!(e < REFINER_FORWARD, "{k}: {e}");
+        worst = worst.max(e);
+        assert!(k == 0 || r.last_kind() == RefineKind::Chord, "{k}: {:?}", r.last_kind());
+        if got.diagnostics.refinement_steps == 0 {
+            zero_step[usize::from(k >= 240)] += 1;
+        }
+    }
+    println!(
+        "calls without a step: stroke {} of 240, noise {} of 100; worst forward error {worst:.2e}",
+        zero_step[0], zero_step[1]
+    );
+    // Three corrected solutions start the predictor; the reversal costs a few calls.
+    assert!(zero_step[0] >= 200, "{zero_step:?}");
+}
+
 /// The chord steps stop at a relative residual of `residual_tol / 64` (`CHORD_TARGET_FRACTION`).
 const CHORD_FRACTION: f64 = 1.0 / 64.0;
 /// Forward error of a chord-refined `X` against the cold solve. The chord steps stop at a
