@@ -16,33 +16,19 @@
 //! - `closed_loop/vd1_every_tick_logged`: the same run writing its MCAP log (the overhead).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use imm_control::core::control::{
-    Design, EstimatingDesign, EstimatingTracker, GainPolicy, RobustTracker,
-};
+#[path = "support/tick_case.rs"]
+mod tick_case;
+use imm_control::core::control::{EstimatingDesign, EstimatingTracker, GainPolicy};
 use imm_control::core::plant::{ImmParams, ImmServo};
 use imm_control::core::reference::{FlatSample, vd1};
 use imm_control::core::scalar::Real;
 use imm_control::sim::{SimConfig, simulate};
-use nalgebra::SVector;
 use std::hint::black_box;
-
-fn tracker<T: Real>(policy: GainPolicy) -> RobustTracker<T> {
-    let design = Design { policy, ..Design::<T>::paper_default() };
-    RobustTracker::new(ImmServo::new(ImmParams::<T>::default()).unwrap(), design).unwrap()
-}
-
-/// A measured state near the reference `x`, different every call (`k` counts the calls), so
-/// that no Riccati solve is a repeat of the previous one.
-fn perturbed<T: Real>(x: &SVector<T, 4>, k: &mut u32) -> SVector<T, 4> {
-    *k = k.wrapping_add(1);
-    let d = T::of_f64(f64::from(*k % 64) * 1e-4);
-    x + SVector::from([d, d * T::of_f64(1e4), d * T::of_f64(1e-3), d * T::of_f64(1e-2)])
-}
+use tick_case::{perturbed, sample, tracker};
 
 fn bench_tick<T: Real>(c: &mut Criterion, id: &str, policy: GainPolicy) {
     let mut t = tracker::<T>(policy);
-    let z = T::zero();
-    let r = t.reference(&FlatSample { y: [T::of_f64(0.05), T::of_f64(0.1), z, z, z] });
+    let r = t.reference(&sample());
     let mut k = 0u32;
     c.bench_function(id, |b| {
         b.iter(|| {

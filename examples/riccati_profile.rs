@@ -4,9 +4,11 @@
 //! call of a benchmark id repeated `reps` times (argument 2, default 1000): `cold` =
 //! `riccati/n4_f64`, `warm` = `riccati/n4_f64_warm` (the `Refiner` walking the stroke; it also
 //! prints how many calls were chord-only, refreshed or cold), `warm_newton` =
-//! `riccati/n4_f64_warm_newton`, `warm_default` = `riccati/n4_f64_warm_default`; and `vd1` =
+//! `riccati/n4_f64_warm_newton`, `warm_default` = `riccati/n4_f64_warm_default`; `tick_every`
+//! and `tick_warm` = `tick/every_tick_f64` and `tick/warm_f64` (controller ticks); and `vd1` =
 //! one `closed_loop/vd1_every_tick` run.
 
+use imm_control::core::control::GainPolicy;
 use imm_control::core::riccati::{
     Options, RefineKind, Refiner, lyapunov_unknowns, refine_care, solve_care,
 };
@@ -15,6 +17,8 @@ use std::hint::black_box;
 #[path = "../benches/support/imm_case.rs"]
 mod imm_case;
 use imm_case::{Walk, design, stroke};
+#[path = "../benches/support/tick_case.rs"]
+mod tick_case;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -32,6 +36,22 @@ fn main() {
             imm_control::core::reference::vd1(),
         ));
         println!("vd1: {:?}", run.map(|r| r.metrics.ticks));
+        return;
+    }
+    if let Some(policy) = match mode {
+        "tick_every" => Some(GainPolicy::EveryTick),
+        "tick_warm" => Some(GainPolicy::Warm),
+        _ => None,
+    } {
+        // The calls of `tick/every_tick_f64` and `tick/warm_f64`.
+        let mut t = tick_case::tracker::<f64>(policy);
+        let r = t.reference(&tick_case::sample());
+        let mut k = 0u32;
+        for _ in 0..reps {
+            let x = tick_case::perturbed(&r.x, &mut k);
+            black_box(t.update(black_box(&x), black_box(&r)));
+        }
+        println!("{mode}: {reps} ticks");
         return;
     }
     let mut steps = 0u32;

@@ -8,9 +8,11 @@
 //!   inputs pass equal checks; `A` is checked every time);
 //! - balancing: the previous solve's power-of-two `D` (an exact similarity for any data; a cold
 //!   solve chooses it afresh);
-//! - QR shifts: the first shift of each deflation window is the nearest of the previous stable
-//!   eigenvalues `l` and their partners `-l` (14 -> 9 Francis sweeps on the IMM design, test
-//!   `hints_save_sweeps_on_the_imm_design`);
+//! - QR shifts: the first shift of each deflation window is the nearest of the predicted
+//!   stable eigenvalues `l` and their partners `-l`: the previous solve's (14 -> 9 Francis
+//!   sweeps on the IMM design, test `hints_save_sweeps_on_the_imm_design`), or in double
+//!   precision the quadratic extrapolation of the last three solves' (9 -> 6 along a stroke,
+//!   test `extrapolated_hints_save_sweeps_along_a_stroke`);
 //!   shifts change the speed of the QR iteration, not its backward stability;
 //! - refinement: the guarded correction steps solve the Lyapunov equation with the operator
 //!   kept from an earlier solve (chord steps, see [`super::warm`]) instead of factorising a
@@ -32,6 +34,19 @@ use super::{
 use crate::scalar::Real;
 use nalgebra::{Complex, SMatrix, SVector};
 
+/// Whether the QR shifts extrapolate the eigenvalues of the last solves (see
+/// [`SolveHints::shifts`]): in double precision, not in single. A shift with relative error
+/// `d` shrinks the deflating subdiagonal entry by about `d^2` per sweep: the last tick's
+/// eigenvalues (`d` = 1.3e-5 at 100 mm/s, against 2.1e-13 for the extrapolation; test
+/// `extrapolated_hints_save_sweeps_along_a_stroke`) deflate within one sweep at `f32`'s
+/// `eps` (1.2e-7) but need a second at `f64`'s (2.2e-16). Measured: the `f64` vd1
+/// every-tick run takes 14 % fewer instructions (callgrind, `scripts/profile_riccati.sh`);
+/// the drive's `f32` tick gains nothing (37,882 instructions with it, 37,745 without,
+/// `scripts/firmware.sh`), so its flash is spared the code.
+fn extrapolates_eigenvalues<T: Real>() -> bool {
+    T::EPSILON < T::of_f64(1e-10)
+}
+
 /// What a sequence of cold solves of nearby problems (control ticks) carries from one solve
 /// to the next, to make it cheaper, not different: see [`solve_care_hinted`]. `MM` must be
 /// [`lyapunov_unknowns`]`(N)`.
@@ -39,8 +54,14 @@ use nalgebra::{Complex, SMatrix, SVector};
 pub struct SolveHints<T, const N: usize, const MM: usize> {
     /// Unit eigenvector of the smallest eigenvalue of the last `X`.
     pub v_min: SVector<T, N>,
-    /// The last solve's stable eigenvalues (none before the first solve).
+    /// The last solve's stable eigenvalues (none before the first solve), in the order of
+    /// the solve before it (each matched to the nearest of those).
     pub eigenvalues: Option<[Complex<T>; N]>,
+    /// The stable eigenvalues of the two solves before the last, newest first, the first
+    /// `past_len` valid: with them, the QR shifts are the quadratic extrapolation of the last
+    /// three solves' eigenvalues ([`SolveHints::shifts`]).
+    past: [[Complex<T>; N]; 2],
+    past_len: u8,
     /// The balancing, Lyapunov operator and Lyapunov matrix of an earlier solve.
     kept: Option<KeptOperator<T, N, MM>>,
     /// The last weights that passed validation.
@@ -54,9 +75,72 @@ impl<T: Real, const N: usize, const MM: usize> SolveHints<T, N, MM> {
         Self {
             v_min: SVector::<T, N>::repeat(T::one()).normalize(),
             eigenvalues: None,
+            past: [[Complex::new(T::zero(), T::zero()); N]; 2],
+            past_len: 0,
             kept: None,
             weights: None,
         }
+    }
+
+    /// The QR shifts for the next solve: the quadratic through the last three solves'
+    /// eigenvalues (as functions of the solve count) at the next one, `3 l1 - 3 l2 + l3`, as
+    /// a predictor; with fewer, the last eigenvalues. A shift only changes the QR iteration's
+    /// speed: an exact one deflates its eigenvalue in one sweep, the last tick's leaves an
+    /// error of the tick's change and costs a second.
+    fn shifts(&self) -> Option<[Complex<T>; N]> {
+        let last = self.eigenvalues?;
+        if !extrapolates_eigenvalues::<T>() || self.past_len < 2 {
+            return Some(last);
+        }
+        let three = T::one() + T::one() + T::one();
+        let [l2, l3] = &self.past;
+        let mut out = last;
+        for ((o, b), c) in out.iter_mut().zip(l2.iter()).zip(l3.iter()) {
+            let p = (*o - *b) * three + *c;
+            // A real eigenvalue stays real; one whose imaginary part would change sign (a
+            // collision of eigenvalues) keeps the last value.
+            if p.re.finite() && p.im.finite() && (p.im >= T::zero()) == (o.im >= T::zero()) {
+                *o = p;
+            }
+        }
+        Some(out)
+    }
+
+    /// Records the stable eigenvalues `e` of a successful solve, each matched to the nearest
+    /// of the last solve's (greedily), so that the history extrapolates entry by entry.
+    fn record(&mut self, e: &[Complex<T>; N], same_weights: bool) {
+        if !e.iter().all(|z| z.re.finite() && z.im.finite()) {
+            self.eigenvalues = None;
+            self.past_len = 0;
+            return;
+        }
+        let Some(last) =
+            self.eigenvalues.filter(|_| same_weights && extrapolates_eigenvalues::<T>())
+        else {
+            self.eigenvalues = Some(*e);
+            self.past_len = 0;
+            return;
+        };
+        let mut used = [false; N];
+        let mut matched = *e;
+        for (m, l) in matched.iter_mut().zip(last.iter()) {
+            let mut best = None;
+            let mut dmin = T::MAX;
+            for (j, z) in e.iter().enumerate() {
+                let d = (*z - *l).norm_sqr();
+                if !used[j] && d <= dmin {
+                    dmin = d;
+                    best = Some(j);
+                }
+            }
+            if let Some(j) = best {
+                used[j] = true;
+                *m = e[j];
+            }
+        }
+        self.past = [last, self.past[0]];
+        self.past_len = (self.past_len + 1).min(2);
+        self.eigenvalues = Some(matched);
     }
 
     /// Forgets the kept Lyapunov operator and balancing (the eigenvalues and the eigenvector
@@ -89,7 +173,7 @@ pub fn solve_care_hinted<T: Real, const N: usize, const MM: usize>(
     if lyapunov_unknowns(N) != MM {
         return Err(RiccatiError::UnsupportedDimension);
     }
-    let (s, q, _) = validate_with(a, s, q, opts, &mut hints.weights)?;
+    let (s, q, same_weights) = validate_with(a, s, q, opts, &mut hints.weights)?;
     let sol = match attempt(a, &s, &q, hints, opts) {
         Some(sol) => sol,
         None => {
@@ -97,9 +181,7 @@ pub fn solve_care_hinted<T: Real, const N: usize, const MM: usize>(
             solve_care(a, &s, &q, opts)?
         }
     };
-    let e = sol.diagnostics.stable_eigenvalues;
-    hints.eigenvalues =
-        if e.iter().all(|z| z.re.finite() && z.im.finite()) { Some(e) } else { None };
+    hints.record(&sol.diagnostics.stable_eigenvalues, same_weights);
     Ok(sol)
 }
 
@@ -116,7 +198,7 @@ fn attempt<T: Real, const N: usize, const MM: usize>(
         Some(op) => op.balanced(a, s, q)?,
         None => hamiltonian::balance(a, s, q),
     };
-    let (mut xb, rcond, eig) = eigen_solution(&bal, hints.eigenvalues.as_ref(), opts).ok()?;
+    let (mut xb, rcond, eig) = eigen_solution(&bal, hints.shifts().as_ref(), opts).ok()?;
     let mut res = residual(&bal.a, &bal.s, &bal.q, &xb);
     let steps = opts.max_refinement_steps;
     let mut kept = 0u8;
@@ -221,5 +303,41 @@ mod tests {
         for (u, v) in a.iter().zip(b.iter()) {
             assert!((u - v).abs() <= 1e-10 * u.abs().max(1.0), "{u} {v}");
         }
+    }
+
+    /// Along a stroke of control ticks (0.5 ms at 100 mm/s), the quadratic extrapolation of
+    /// the last three ticks' eigenvalues saves Francis sweeps over the last tick's (printed,
+    /// with the relative change of the eigenvalues per tick and the extrapolation's error).
+    #[test]
+    fn extrapolated_hints_save_sweeps_along_a_stroke() {
+        let at = |k: f64| {
+            let (x0, tick) = ([51.87, 3.097e6, 0.05, 0.1], [0.03, 1e3, 5e-5, 1e-4]);
+            core::array::from_fn::<f64, 4, _>(|i| x0[i] + k * tick[i])
+        };
+        let e: std::vec::Vec<_> = (0..4).map(|k| sweeps(at(f64::from(k)), None).1).collect();
+        let mut hints = SolveHints::<f64, 4, 10>::new();
+        for l in &e[..3] {
+            hints.record(l, true);
+        }
+        let predicted = hints.shifts().unwrap();
+        let (last, extrapolated) =
+            (sweeps(at(3.0), Some(&e[2])).0, sweeps(at(3.0), Some(&predicted)).0);
+        let rel = |u: &[Complex<f64>; 4], v: &[Complex<f64>; 4]| {
+            // Both in the matched order of `record` (the eigenvalues move by little).
+            u.iter()
+                .map(|a| {
+                    v.iter()
+                        .map(|b| ((a - b).norm_sqr() / b.norm_sqr()).sqrt())
+                        .fold(f64::MAX, f64::min)
+                })
+                .fold(0.0, f64::max)
+        };
+        std::println!(
+            "Francis sweeps along a stroke: last tick's eigenvalues {last}, extrapolated \
+             {extrapolated}; change per tick {:.1e}, extrapolation error {:.1e}",
+            rel(&e[2], &e[3]),
+            rel(&predicted, &e[3])
+        );
+        assert!(extrapolated < last, "{extrapolated} >= {last}");
     }
 }
