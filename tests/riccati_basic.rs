@@ -323,8 +323,9 @@ fn refiner_prediction_follows_a_stroke_and_survives_reversal_and_noise() {
 /// The chord steps stop at a relative residual of `residual_tol / 64` (`CHORD_TARGET_FRACTION`).
 const CHORD_FRACTION: f64 = 1.0 / 64.0;
 /// Forward error of a chord-refined `X` against the cold solve. The chord steps stop at a
-/// residual of 2.3e-10; this test prints the worst error it sees (measured: 1.3e-10); the
-/// bound leaves a factor of about 20 for other trajectories at that residual.
+/// residual of 2.3e-10; the tests print the worst error they see (measured: 1.3e-11 along the
+/// stroke, 1.8e-10 with the reversal and the noisy ticks); the bound leaves a factor of about
+/// 16 for other trajectories at that residual.
 const REFINER_FORWARD: f64 = 3e-9;
 
 /// Hinted cold solves (the previous tick's eigenvalues as QR shifts, its eigenvector for

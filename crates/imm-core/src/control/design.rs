@@ -9,18 +9,20 @@ use nalgebra::SVector;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum GainPolicy {
     /// Re-solve eq. (25) every tick at the current operating point (measured x, previous u):
-    /// the paper's method. Each solve is cold; the previous tick's eigenvalues serve as QR
-    /// shifts ([`crate::riccati::solve_care_hinted`]), which changes its cost, not its result.
+    /// the paper's method. Each solve is cold; the previous ticks' eigenvalues (in `f64`
+    /// extrapolated from the last three) serve as QR shifts
+    /// ([`crate::riccati::solve_care_hinted`]), which changes its cost, not its result.
     EveryTick,
     /// Re-solve every `k` ticks (cold start), reuse the gain in between.
     EveryK {
         /// Solve period in ticks (>= 1).
         k: u32,
     },
-    /// Every tick, refinement from the previous tick's solution with the Lyapunov operator
-    /// kept from an earlier tick ([`crate::riccati::Refiner`]: chord steps, a Newton step when
-    /// they slow down, a cold solve on the first tick or if that fails); converges to the
-    /// every-tick gain at a fraction of the cost.
+    /// Every tick, refinement from the previous ticks' solutions with the Lyapunov operator
+    /// kept from an earlier tick ([`crate::riccati::Refiner`]: from the extrapolation of the
+    /// last solutions or the last one, chord steps if needed, a Newton step when they slow
+    /// down, a cold solve on the first tick or if that fails); converges to the every-tick gain
+    /// at a fraction of the cost.
     Warm,
     /// The gain of the design point, never re-solved.
     Frozen,

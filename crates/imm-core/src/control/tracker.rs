@@ -187,8 +187,9 @@ impl<T: Real> RobustTracker<T> {
         x: &SVector<T, 4>,
     ) -> Result<(Solution<T, 4>, SMatrix<T, 1, 4>), RiccatiError> {
         let p = self.scaled_problem(x)?;
-        // Chord steps with the factorisation kept from earlier ticks (`riccati::Refiner`;
-        // consecutive operating points differ little), a new factorisation only when they
+        // From the extrapolated or the last solution, chord steps with the factorisation kept
+        // from earlier ticks (`riccati::Refiner`; consecutive operating points differ little),
+        // a new factorisation only when they
         // converge too slowly; the acceptance checks still run. The tick reports the residual
         // and min eig X, not the closed-loop eigenvalues: the Lyapunov certificate's bound
         // proves the closed loop Hurwitz without them. A cold fallback takes one Newton step.
