@@ -141,6 +141,21 @@ fn check<const N: usize, const M: usize, const MM: usize>(
             verify(&af, &s, &q, &w.x, Solved::F64, "Refiner");
         }
     }
+    // Along a smooth path of A, up and back (a reversal): the predictors of the Refiner (its
+    // start) and of the hinted solves (their QR shifts) engage after three solves; every X
+    // either is verified or is a named error.
+    let step = mat::<N>(cv) * 1e-3;
+    let mut refiner = Refiner::<f64, N, MM>::new();
+    let mut hints = SolveHints::<f64, N, MM>::new();
+    for k in (0..10).chain((0..10).rev()) {
+        let ak = a + step * f64::from(k);
+        if let Ok(w) = refiner.refine(&ak, &s, &q, &o) {
+            verify(&ak, &s, &q, &w.x, Solved::F64, "Refiner along a path");
+        }
+        if let Ok(h) = solve_care_hinted(&ak, &s, &q, &mut hints, &o) {
+            verify(&ak, &s, &q, &h.x, Solved::F64, "hinted along a path");
+        }
+    }
     // f32: verified in f64 with the f32 tolerance.
     let (a32, s32, q32) = (a.cast::<f32>(), s.cast::<f32>(), q.cast::<f32>());
     if let Ok(sol) = solve_care(&a32, &s32, &q32, &Options::default()) {
