@@ -438,8 +438,7 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
         let target = opts.residual_tol * c::<T>(CHORD_TARGET_FRACTION);
         if !same_weights {
             // Another problem family: the history does not extrapolate to it.
-            self.past = [self.xb; 3];
-            self.past_len = 1;
+            self.past_len = 0;
         }
         let now = self.tick.wrapping_add(1);
         self.start(&bal, same_weights, now, target);
