@@ -1,6 +1,7 @@
 //! Fixed-size real Schur decomposition: Householder Hessenberg reduction followed by the
 //! implicit Francis double-shift QR iteration with deflation (the algorithm of EISPACK
-//! `orthes`/`hqr2`), on exactly-sized `[[T; K]; K]` arrays (compile-time loop bounds).
+//! `orthes`/`hqr2`, each double-shift step started at the top of its window), on
+//! exactly-sized `[[T; K]; K]` arrays (compile-time loop bounds).
 //!
 //! The result is backward stable: the computed quasi-triangular `T` and orthogonal `Z` satisfy
 //! `Z T Z^T = H + E` with `||E|| ~ eps ||H||`. Complex pairs are left as (unstandardised)
@@ -370,10 +371,17 @@ pub(crate) fn hqr<T: Real, const K: usize>(
             }
             its += 1;
             itn -= 1;
-            // Look for two consecutive small sub-diagonal elements.
-            let mut m = e - 2;
+            // The first column of the double-shift polynomial, at the top of the window.
+            // EISPACK first searches down from `e - 2` for two consecutive small subdiagonal
+            // entries to start the bulge lower; at these sizes that search (a division per
+            // row, every sweep) costs more than the rows it saves: starting at `l` took the
+            // IMM cold solve from 53.0k to 50.6k instructions and the vd1 every-tick run from
+            // 120.1 M to 114.7 M (`scripts/profile_riccati.sh`), with the same sweep counts.
+            // Starting at `l` is the plain implicit double-shift step, backward stable as
+            // before.
+            let m = l;
             let (mut p, mut q, mut r);
-            loop {
+            {
                 let zz = h[m][m];
                 let rr = x - zz;
                 let ss = y - zz;
@@ -384,14 +392,6 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                 p /= s;
                 q /= s;
                 r /= s;
-                if m == l {
-                    break;
-                }
-                let tst1 = p.abs() * (h[m - 1][m - 1].abs() + zz.abs() + h[m + 1][m + 1].abs());
-                if h[m][m - 1].abs() * (q.abs() + r.abs()) <= eps * tst1 {
-                    break;
-                }
-                m -= 1;
             }
             for i in m + 2..=e {
                 h[i][i - 2] = zero;
@@ -426,8 +426,6 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                 let s = sign((p * p + q * q + r * r).sqrt(), p);
                 if k != m {
                     h[k][k - 1] = -s * x;
-                } else if l != m {
-                    h[k][k - 1] = -h[k][k - 1];
                 }
                 p += s;
                 x = p / s;
