@@ -10,14 +10,25 @@ use imm_control::core::riccati::{
 use imm_control::core::{ImmParams, ImmServo, StateScaling};
 use nalgebra::{SMatrix, SVector};
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations are counted: only the solving thread's are, since the
+    /// test harness's own threads may allocate at any time (a count of all threads once failed
+    /// this test in a full `cargo test --workspace` run). Const-initialised without a
+    /// destructor, so reading it never allocates.
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        if COUNTED.with(Cell::get) {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+        }
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
@@ -53,6 +64,7 @@ fn zero_allocations_and_stack() {
     // Warm up (first calls of std may allocate for its own reasons, e.g. thread-locals).
     let x = solve_care(&a, &s, &q, &o).unwrap().x;
     let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+    COUNTED.with(|c| c.set(true));
     let before = ALLOCS.load(Ordering::SeqCst);
     for k in 0..10 {
         // Cold at k = 0, chord steps after (`a` and `a * (1 + 1e-6)` alternate).
@@ -66,6 +78,7 @@ fn zero_allocations_and_stack() {
         std::hint::black_box(solve_care(&a, &(s * f64::NAN), &q, &o).unwrap_err());
     }
     let after = ALLOCS.load(Ordering::SeqCst);
+    COUNTED.with(|c| c.set(false));
     assert_eq!(after - before, 0, "allocations during solves");
 
     // Stack: paint a region below the current frame, solve, find the deepest overwritten byte.

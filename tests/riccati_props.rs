@@ -81,9 +81,20 @@ fn verify<const N: usize>(
             0.0
         }
     });
-    let ev = pad.complex_eigenvalues();
-    assert!(ev.iter().all(|e| e.re < 0.0), "{what}: closed loop not Hurwitz: {ev:?}");
-    ev.iter().fold(f64::MIN, |m, e| m.max(e.re))
+    // nalgebra's `complex_eigenvalues` iterates without a limit, and once hung this test on a
+    // closed loop it could not reduce: its Schur form is bounded here, with faer's
+    // eigenvalues (another implementation) when it does not converge.
+    let re: Vec<f64> = match nalgebra::linalg::Schur::try_new(pad, f64::EPSILON, 10_000) {
+        Some(schur) => schur.complex_eigenvalues().iter().map(|e| e.re).collect(),
+        None => faer::Mat::<f64>::from_fn(8, 8, |i, j| pad[(i, j)])
+            .eigenvalues()
+            .unwrap_or_else(|_| panic!("{what}: no eigenvalues of A - S X = {ac}"))
+            .iter()
+            .map(|e| e.re)
+            .collect(),
+    };
+    assert!(re.iter().all(|&r| r < 0.0), "{what}: closed loop not Hurwitz: {re:?}");
+    re.iter().fold(f64::MIN, |m, &r| m.max(r))
 }
 
 fn mat<const N: usize>(v: &[f64]) -> SMatrix<f64, N, N> {
@@ -103,8 +114,10 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     let o = Options::default();
     // LQR form.
     let s = lqr_quadratic(&b, &SMatrix::<f64, M, M>::identity()).unwrap();
+    let mut lqr_eigenvalues = None;
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
         verify(&a, &s, &q, &sol.x, Solved::F64, "cold LQR");
+        lqr_eigenvalues = Some(sol.diagnostics.stable_eigenvalues);
         assert!(sol.diagnostics.max_re_closed_loop < 0.0);
         // Warm start from a perturbed solution.
         if let Ok(w) = refine_care(&a, &s, &q, &(sol.x * 1.01), &o) {
@@ -130,6 +143,13 @@ fn check<const N: usize, const M: usize, const MM: usize>(
         let a2 = a * 1.001;
         if let Ok(h) = solve_care_hinted(&a2, &s, &q, &mut hints, &o) {
             verify(&a2, &s, &q, &h.x, Solved::F64, "hinted");
+        }
+        // Hints from another problem (the LQR form's eigenvalues) and their normwise deflation
+        // test: they may cost sweeps, never the X.
+        let mut foreign = SolveHints::<f64, N, MM>::new();
+        foreign.eigenvalues = lqr_eigenvalues;
+        if let Ok(h) = solve_care_hinted(&a2, &s, &q, &mut foreign, &o) {
+            verify(&a2, &s, &q, &h.x, Solved::F64, "hinted by another problem");
         }
     }
     // A warm start with memory along small and large changes of A: every X it returns is

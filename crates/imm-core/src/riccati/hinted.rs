@@ -270,8 +270,7 @@ mod tests {
         schur::hessenberg(&mut h, &mut z, true);
         let mut shifts = Hints::<f64, 8>::none();
         for l in hints.into_iter().flatten().filter(|l| l.im >= 0.0) {
-            shifts.push(l.re, l.im);
-            shifts.push(-l.re, l.im);
+            shifts.push_pair(l.re, l.im);
         }
         let e = schur::hqr(&mut h, &mut z, true, true, 480, &mut shifts).ok().unwrap();
         let mut stable = [Complex::new(0.0, 0.0); 4];
@@ -302,6 +301,25 @@ mod tests {
         b.sort_by(f64::total_cmp);
         for (u, v) in a.iter().zip(b.iter()) {
             assert!((u - v).abs() <= 1e-10 * u.abs().max(1.0), "{u} {v}");
+        }
+    }
+
+    /// With the exact eigenvalues as hints, each sweep deflates a pair: 3 sweeps, the least for
+    /// the IMM spectrum (the real pairs `+-0.0745` and `+-1081.9` by a shift at the hint and
+    /// its partner, two complex pairs `+-540 +- 959 i`, the last one with the one before it).
+    #[test]
+    fn exact_hints_deflate_a_pair_per_sweep() {
+        let x0 = [51.87, 3.097e6, 0.05, 0.1];
+        let (plain, exact) = sweeps(x0, None);
+        let (hinted, again) = sweeps(x0, Some(&exact));
+        std::println!("Francis sweeps: plain {plain}, exact hints {hinted}");
+        assert_eq!(hinted, 3);
+        let key = |z: &Complex<f64>| z.re + z.im;
+        let (mut a, mut b) = (exact, again);
+        a.sort_by(|u, v| key(u).total_cmp(&key(v)));
+        b.sort_by(|u, v| key(u).total_cmp(&key(v)));
+        for (u, v) in a.iter().zip(b.iter()) {
+            assert!((u - v).norm_sqr() <= 1e-20 * u.norm_sqr(), "{u} {v}");
         }
     }
 

@@ -270,8 +270,7 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
         // The Hamiltonian's spectrum is `+-l`: each previous stable `l` and its partner `-l`
         // (a complex pair once, by its member with positive imaginary part).
         for l in e.iter().filter(|l| l.im >= T::zero()) {
-            shifts.push(l.re, l.im);
-            shifts.push(-l.re, l.im);
+            shifts.push_pair(l.re, l.im);
         }
     }
     let eig = schur::hqr(&mut h, &mut z, true, true, opts.max_schur_iterations, &mut shifts)

@@ -21,63 +21,78 @@ pub(crate) struct Eigs<T, const K: usize> {
     pub sweeps: u16,
 }
 
-/// Approximate eigenvalues used as shifts by [`hqr`]: up to `K` of them, complex pairs
-/// stored once (positive imaginary part).
+/// Approximate eigenvalues used as shifts by [`hqr`], pushed as Hamiltonian pairs `l, -l`
+/// (complex pairs stored once, by the member with `im >= 0`): up to `K / 2` pairs.
 pub(crate) struct Hints<T, const K: usize> {
+    /// Slot `2j` holds the pair's `l`, slot `2j + 1` its partner `-l`.
     re: [T; K],
     im: [T; K],
+    /// Slots filled.
     len: usize,
+    /// Bit `k`: slot `k` is still unused.
+    unused: u32,
 }
 
 impl<T: Real, const K: usize> Hints<T, K> {
     /// No hints: the standard shifts.
     pub(crate) fn none() -> Self {
-        Self { re: [T::zero(); K], im: [T::zero(); K], len: 0 }
+        Self { re: [T::zero(); K], im: [T::zero(); K], len: 0, unused: 0 }
     }
 
-    /// Adds the hint `re + i im` (`im >= 0`; a pair's conjugate is implied). Ignored if full or
-    /// not finite.
-    pub(crate) fn push(&mut self, re: T, im: T) {
-        if self.len < K && re.finite() && im.finite() {
-            self.re[self.len] = re;
-            self.im[self.len] = im.abs();
-            self.len += 1;
+    /// Adds the hint pair `+-re + i im` (`im >= 0`; each member's conjugate is implied) into
+    /// the next two slots. Ignored if full or not finite.
+    pub(crate) fn push_pair(&mut self, re: T, im: T) {
+        let k = self.len;
+        if k + 1 < K && re.finite() && im.finite() {
+            (self.re[k], self.re[k + 1]) = (re, -re);
+            (self.im[k], self.im[k + 1]) = (im.abs(), im.abs());
+            self.unused |= 3 << k;
+            self.len += 2;
         }
     }
 
-    fn remove(&mut self, k: usize) {
-        self.len -= 1;
-        self.re[k] = self.re[self.len];
-        self.im[k] = self.im[self.len];
-    }
-
-    /// Removes and returns the hint nearest to the real value `x` (distance in the complex
-    /// plane).
-    fn take_nearest(&mut self, x: T) -> Option<(T, T)> {
+    /// Removes and returns the unused hint nearest to the real value `x` (distance in the
+    /// complex plane), with the second shift of its double step: the conjugate if complex;
+    /// if real, its partner `-l` if unused (a real pair `+-l` deflates in one sweep; the
+    /// partner is then used up too), else itself again.
+    fn take_nearest(&mut self, x: T) -> Option<(T, T, T)> {
+        if self.unused == 0 {
+            return None;
+        }
         let mut best = None;
         let mut dmin = T::MAX;
-        for k in 0..self.len {
+        for k in 0..K {
             let dr = self.re[k] - x;
             let d = dr * dr + self.im[k] * self.im[k];
-            if d < dmin {
+            if self.unused & (1 << k) != 0 && d < dmin {
                 dmin = d;
                 best = Some(k);
             }
         }
         let k = best?;
-        let out = (self.re[k], self.im[k]);
-        self.remove(k);
-        Some(out)
+        self.unused &= !(1 << k);
+        let (re, im) = (self.re[k], self.im[k]);
+        if im == T::zero() && self.unused & (1 << (k ^ 1)) != 0 {
+            self.unused &= !(1 << (k ^ 1));
+            return Some((re, -re, im));
+        }
+        Some((re, re, im))
     }
 
     /// Removes the hint matching the deflated eigenvalue `re + i |im|`, if one lies within
     /// `1e-3 (|l| + norm eps)` of it (a later shift at it would be wasted).
     fn consume(&mut self, re: T, im: T, norm: T) {
+        if self.unused == 0 {
+            return;
+        }
         let im = im.abs();
         let tol = c::<T>(1e-3) * ((re * re + im * im).sqrt() + norm * T::EPSILON);
-        for k in 0..self.len {
-            if (self.re[k] - re).abs() <= tol && (self.im[k] - im).abs() <= tol {
-                self.remove(k);
+        for k in 0..K {
+            if self.unused & (1 << k) != 0
+                && (self.re[k] - re).abs() <= tol
+                && (self.im[k] - im).abs() <= tol
+            {
+                self.unused &= !(1 << k);
                 return;
             }
         }
@@ -207,9 +222,27 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
 /// of the `2 x 2` are used, which there deflates real pairs together and is cheaper.
 ///
 /// `hints` (approximate eigenvalues, e.g. of the previous control tick's Hamiltonian, see
-/// [`Hints`]) replace the first shift of each deflation window by the unused hint nearest to
-/// the window's last diagonal entry; a deflated eigenvalue uses up the hint it matches. Shifts
-/// change only the speed of the iteration, not its result or its backward stability.
+/// [`Hints`]) replace the first shift of each deflation window: the double shift is at the
+/// unused hint nearest to the window's last diagonal entry and at its conjugate (complex) or
+/// its Hamiltonian partner `-l` (real: a real pair `+-l` then deflates in one sweep, and the
+/// window's later sweeps take both eigenvalues of the trailing `2 x 2` as shifts, not the
+/// `paired` rule, which would split the pair just found). A deflated eigenvalue uses up the
+/// hint it matches. Shifts change only the speed of the iteration, not its backward stability.
+///
+/// With hints, a subdiagonal entry is also negligible below `K eps ||H||` (`||H||` the sum of
+/// the Hessenberg entries' magnitudes), a normwise test beside EISPACK's local
+/// `eps (|h[l-1][l-1]| + |h[l][l]|)`. Why: a sweep at exact shifts leaves the deflating entry
+/// at the rounding level of the whole matrix, a few `eps ||H||`, which the local test rejects
+/// when the window's diagonal entries are much smaller than `||H||` (on the IMM tick 1e-12
+/// against 2e-13), costing one more sweep per window that changes nothing but that entry.
+/// Zeroing it is a backward error of `K eps ||H||`, within the iteration's own
+/// `O(K^2 eps ||H||)`; eigenvalues small against `||H||` lose the relative accuracy that the
+/// local test protects, which hinted solves do not need: their `X` is refined and accepted by
+/// the same residual checks (and a cold solve keeps the local test). Both changes together,
+/// on the IMM Hamiltonian: with its own eigenvalues as hints, 3 Francis sweeps, the least for
+/// its spectrum (two real pairs, two complex pairs, the last found with the one before it;
+/// test `exact_hints_deflate_a_pair_per_sweep`); with the previous tick's, 9 -> 7
+/// (`hints_save_sweeps_on_the_imm_design`).
 pub(crate) fn hqr<T: Real, const K: usize>(
     h: &mut Sq<T, K>,
     z: &mut Sq<T, K>,
@@ -231,6 +264,15 @@ pub(crate) fn hqr<T: Real, const K: usize>(
     if !norm.finite() {
         return Err(NoConvergence);
     }
+    // Deflation: `h[l][l-1]` is negligible below `eps s`, with `s` the two diagonal entries'
+    // magnitudes (EISPACK's local test), raised to `K ||H||` in hinted solves (see above);
+    // `s = 0` falls back to `||H||`.
+    let (floor, floor_s) = if hints.unused != 0 {
+        let f = norm * T::of_f64(K as f64);
+        (f, f)
+    } else {
+        (zero, norm)
+    };
     let mut itn = max_iter;
     let mut t = zero;
     // Range of `|p| + |q| + |r|` in which `p^2 + q^2 + r^2` neither overflows nor loses
@@ -244,13 +286,14 @@ pub(crate) fn hqr<T: Real, const K: usize>(
     while en >= 0 {
         let e = en as usize;
         let mut its = 0u16;
+        let mut pair_shifted = false;
         loop {
             // Look for a single small sub-diagonal element.
             let mut l = e;
             while l > 0 {
                 let mut s = h[l - 1][l - 1].abs() + h[l][l].abs();
-                if s == zero {
-                    s = norm;
+                if s <= floor {
+                    s = floor_s;
                 }
                 if h[l][l - 1].abs() <= eps * s {
                     h[l][l - 1] = zero;
@@ -340,12 +383,14 @@ pub(crate) fn hqr<T: Real, const K: usize>(
                 return Err(NoConvergence);
             }
             let hinted = if its == 0 { hints.take_nearest(x + t) } else { None };
-            if let Some((re, im)) = hinted {
-                // A double shift at the hint (its conjugate pair, or twice if real).
+            if let Some((re, re2, im)) = hinted {
+                // A double shift at the hint and its second shift (`take_nearest`): the
+                // shifts are the eigenvalues of `[[x, .], [., y]]` with off-diagonal product `w`.
                 x = re - t;
-                y = x;
+                y = re2 - t;
                 w = -(im * im);
-            } else if paired && its != 10 && its != 20 {
+                pair_shifted = re2 != re;
+            } else if paired && !pair_shifted && its != 10 && its != 20 {
                 // Real eigenvalues of the trailing 2 x 2: both shifts at the one closer to
                 // `h[e][e]` (see `paired` above).
                 let p = (y - x) * c::<T>(0.5);
