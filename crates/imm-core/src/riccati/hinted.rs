@@ -8,12 +8,16 @@
 //!   inputs pass equal checks; `A` is checked every time);
 //! - balancing: the previous solve's power-of-two `D` (an exact similarity for any data; a cold
 //!   solve chooses it afresh);
-//! - QR shifts: the first shift of each deflation window is the nearest of the predicted
-//!   stable eigenvalues `l` and their partners `-l`: the previous solve's (14 -> 9 Francis
-//!   sweeps on the IMM design, test `hints_save_sweeps_on_the_imm_design`), or in double
-//!   precision the quadratic extrapolation of the last three solves' (9 -> 6 along a stroke,
-//!   test `extrapolated_hints_save_sweeps_along_a_stroke`);
-//!   shifts change the speed of the QR iteration, not its backward stability;
+//! - QR shifts: the first double shift of each deflation window is at the nearest of the
+//!   predicted stable eigenvalues `l` and their partners `-l`, with its conjugate, or for a
+//!   real `l` with its partner (a real pair deflates in one sweep); the prediction is the
+//!   previous solve's eigenvalues (14 -> 7 Francis sweeps on the IMM design, test
+//!   `hints_save_sweeps_on_the_imm_design`), or in double precision the quadratic
+//!   extrapolation of the last three solves' (7 -> 5 along a stroke, test
+//!   `extrapolated_hints_save_sweeps_along_a_stroke`; 3 with exact eigenvalues, the least,
+//!   test `exact_hints_deflate_a_pair_per_sweep`). Deflation also accepts a subdiagonal
+//!   entry below `2N eps ||H||` (normwise; see `schur::hqr`), the level a sweep at exact
+//!   shifts leaves. Shifts change the speed of the QR iteration, not its backward stability;
 //! - refinement: the guarded correction steps solve the Lyapunov equation with the operator
 //!   kept from an earlier solve (chord steps, see [`super::warm`]) instead of factorising a
 //!   new one; a rejected step refreshes it (a Newton step with a new factorisation);

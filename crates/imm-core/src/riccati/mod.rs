@@ -56,8 +56,9 @@
 //! # Control ticks: the same solves, cheaper
 //! Consecutive ticks solve nearly the same equation. Two entry points use that without
 //! changing what is computed or checked:
-//! - [`solve_care_hinted`] (module [`hinted`]): the cold solve above, with the previous tick's eigenvalues `+-l` as
-//!   the first QR shift of each deflation window (14 -> 9 Francis sweeps on the IMM design) and
+//! - [`solve_care_hinted`] (module [`hinted`]): the cold solve above, with the previous
+//!   ticks' eigenvalues `+-l` as the first QR shifts of each deflation window (14 -> 7
+//!   Francis sweeps on the IMM design; a real pair `+-l` deflates in one sweep) and
 //!   its eigenvector of `min eig X` as the start of a certified Rayleigh-quotient computation
 //!   of `min_eig_x` (the every-tick policies of the controller);
 //! - [`Refiner`] (module [`warm`]): the warm start with memory, chord steps on the Lyapunov

@@ -233,9 +233,9 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
 /// the Hessenberg entries' magnitudes), a normwise test beside EISPACK's local
 /// `eps (|h[l-1][l-1]| + |h[l][l]|)`. Why: a sweep at exact shifts leaves the deflating entry
 /// at the rounding level of the whole matrix, a few `eps ||H||`, which the local test rejects
-/// when the window's diagonal entries are much smaller than `||H||` (on the IMM tick 1e-12
-/// against 2e-13), costing one more sweep per window that changes nothing but that entry.
-/// Zeroing it is a backward error of `K eps ||H||`, within the iteration's own
+/// when the window's diagonal entries are much smaller than `||H||` (as on the IMM
+/// Hamiltonian, whose `||H||` sums all its entries), costing one more sweep per window that
+/// changes nothing but that entry. Zeroing it is a backward error of `K eps ||H||`, within the iteration's own
 /// `O(K^2 eps ||H||)`; eigenvalues small against `||H||` lose the relative accuracy that the
 /// local test protects, which hinted solves do not need: their `X` is refined and accepted by
 /// the same residual checks (and a cold solve keeps the local test). Both changes together,
