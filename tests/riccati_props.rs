@@ -146,11 +146,17 @@ fn check<const N: usize, const M: usize, const MM: usize>(
         }
         // Hints from another problem (the LQR form's eigenvalues) and their normwise deflation
         // test: they may cost sweeps, never the X.
+        // A failed hinted attempt reruns the cold solve, so a solvable problem stays solved.
         let mut foreign = SolveHints::<f64, N, MM>::new();
         foreign.eigenvalues = lqr_eigenvalues;
-        if let Ok(h) = solve_care_hinted(&a2, &s, &q, &mut foreign, &o) {
-            verify(&a2, &s, &q, &h.x, Solved::F64, "hinted by another problem");
-        }
+        match solve_care_hinted(&a2, &s, &q, &mut foreign, &o) {
+            Ok(h) => verify(&a2, &s, &q, &h.x, Solved::F64, "hinted by another problem"),
+            Err(e) => {
+                let cold = solve_care(&a2, &s, &q, &o);
+                assert!(cold.is_err(), "hinted by another problem: {e:?}, cold solve succeeded");
+                0.0
+            }
+        };
     }
     // A warm start with memory along small and large changes of A: every X it returns is
     // verified independently.

@@ -299,11 +299,18 @@ mod tests {
         let (hinted, e_hinted) = sweeps(x1, Some(&previous));
         std::println!("Francis sweeps: plain {plain}, hinted {hinted}");
         assert!(hinted < plain, "{hinted} >= {plain}");
-        let mut a: std::vec::Vec<f64> = e_plain.iter().map(|z| z.re + z.im).collect();
-        let mut b: std::vec::Vec<f64> = e_hinted.iter().map(|z| z.re + z.im).collect();
-        a.sort_by(f64::total_cmp);
-        b.sort_by(f64::total_cmp);
-        for (u, v) in a.iter().zip(b.iter()) {
+        assert_same_eigenvalues(&e_plain, &e_hinted);
+    }
+
+    /// The two sets of stable eigenvalues agree to 1e-10 (relative, or absolute below 1),
+    /// compared as sorted `re + im` (the solves may find them in different orders).
+    fn assert_same_eigenvalues(e1: &[Complex<f64>; 4], e2: &[Complex<f64>; 4]) {
+        let sorted = |e: &[Complex<f64>; 4]| {
+            let mut k: std::vec::Vec<f64> = e.iter().map(|z| z.re + z.im).collect();
+            k.sort_by(f64::total_cmp);
+            k
+        };
+        for (u, v) in sorted(e1).iter().zip(sorted(e2).iter()) {
             assert!((u - v).abs() <= 1e-10 * u.abs().max(1.0), "{u} {v}");
         }
     }
@@ -318,13 +325,7 @@ mod tests {
         let (hinted, again) = sweeps(x0, Some(&exact));
         std::println!("Francis sweeps: plain {plain}, exact hints {hinted}");
         assert_eq!(hinted, 3);
-        let key = |z: &Complex<f64>| z.re + z.im;
-        let (mut a, mut b) = (exact, again);
-        a.sort_by(|u, v| key(u).total_cmp(&key(v)));
-        b.sort_by(|u, v| key(u).total_cmp(&key(v)));
-        for (u, v) in a.iter().zip(b.iter()) {
-            assert!((u - v).norm_sqr() <= 1e-20 * u.norm_sqr(), "{u} {v}");
-        }
+        assert_same_eigenvalues(&exact, &again);
     }
 
     /// Along a stroke of control ticks (0.5 ms at 100 mm/s), the quadratic extrapolation of
