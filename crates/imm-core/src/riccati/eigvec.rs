@@ -15,7 +15,12 @@ use nalgebra::{Complex, SMatrix};
 pub(crate) struct StableBasis<T, const N: usize> {
     pub x1: SMatrix<T, N, N>,
     pub x2: SMatrix<T, N, N>,
+    /// A complex pair `a +- i b` occupies two consecutive entries, `b > 0` first.
     pub eig: [Complex<T>; N],
+    /// The block-diagonal `L` with `H [X1; X2] = [X1; X2] L` (in exact arithmetic): `l` for
+    /// a real eigenvalue, and for a pair `a +- i b` with columns `Re v / |Re v|`,
+    /// `Im v / |Im v|` the block `[[a, b r], [-b / r, a]]`, `r = |Re v| / |Im v|`.
+    pub lam: SMatrix<T, N, N>,
 }
 
 /// Classifies the eigenvalues (`n2 = 2N` of them) and computes the stable basis.
@@ -48,6 +53,7 @@ pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
         x1: SMatrix::zeros(),
         x2: SMatrix::zeros(),
         eig: [Complex::new(zero, zero); N],
+        lam: SMatrix::zeros(),
     };
     let smin = {
         let v = T::EPSILON * hnorm;
@@ -171,6 +177,7 @@ pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
         }
         put(col, &vre, nre)?;
         out.eig[col] = lam;
+        out.lam[(col, col)] = lam.re;
         col += 1;
         if pair {
             if col >= N {
@@ -178,6 +185,11 @@ pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
             }
             put(col, &vim, nim)?;
             out.eig[col] = lam.conj();
+            // H Re v = a Re v - b Im v, H Im v = b Re v + a Im v, in the normalised columns.
+            let r = (nre / nim).sqrt();
+            out.lam[(col, col)] = lam.re;
+            out.lam[(col - 1, col)] = lam.im * r;
+            out.lam[(col, col - 1)] = -lam.im / r;
             col += 1;
         }
         k += width;

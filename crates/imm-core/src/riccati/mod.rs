@@ -16,7 +16,12 @@
 //!    `N`, compile-time loop bounds). A trailing `2 x 2` with real eigenvalues shifts twice at
 //!    the one nearer its corner (LAPACK's rule), since the Hamiltonian's `+-l` pairs defeat the
 //!    pair of shifts. Columns of `T` that belong only to trailing eigenvalues with `Re >= 0`
-//!    are not updated (step 5 never reads them).
+//!    are not updated (step 5 never reads them). In `f64` the first shifts of each deflation
+//!    window are the Hamiltonian's eigenvalues from its characteristic polynomial `q(x^2)`
+//!    (module `charpoly`: La Budde's recurrence, Laguerre's method), as for hinted solves:
+//!    14 -> 3 Francis sweeps on the scaled IMM design, a quarter of the sweeps on random
+//!    problems; a sweep's deflation then also accepts a subdiagonal entry below
+//!    `2N eps ||H||` (see `schur::hqr`).
 //! 4. Exactly `N` eigenvalues must have `Re < -imag_axis_tol ||H||_1` (and none may lie within
 //!    that distance of the axis).
 //! 5. Eigenvectors of the stable eigenvalues by back-substitution on `T`, mapped by `Z`; a
@@ -28,7 +33,12 @@
 //!    Lyapunov factorisation (a chord step), but only if its estimated remaining error
 //!    `||D||^2 / ||D_prev||` is within `refine_tol ||X||`, else a full Newton step is taken
 //!    (see `newton::refine`). The first factorisation also solves `Ac^T P + P Ac = -I` for a
-//!    Lyapunov certificate of `Ac = A - S X0` (see below).
+//!    Lyapunov certificate of `Ac = A - S X0` (see below). In `f64` the cold solve first
+//!    solves these Lyapunov equations in the eigenvector basis of step 5 instead, where
+//!    `Ac = X1 L X1^-1` with `L` block diagonal (module `eigenbasis`: four products and tiny
+//!    block solves, no factorisation), as long as the first correction is below
+//!    `sqrt(eps) ||X||` (that solve loses `cond(X1)^2` in accuracy); else the factorised
+//!    steps take over.
 //! 8. Acceptance: relative residual `<= residual_tol` (on the caller's data; derived exactly from
 //!    the balanced one, see `newton::Residual::unbalanced_rel`); `A - S X` Hurwitz, proven by the
 //!    certificate of step 7 carried over to the final `X` (`newton::Certificate::max_re_bound`; the
@@ -72,10 +82,13 @@
 //! recover as far as the Riccati equation's own condition number allows. Measured forward
 //! relative errors `||X - X_ref||_F / ||X_ref||_F` against 60-digit mpmath references
 //! (`tests/riccati_fixtures.rs`):
-//! - `f64`: <= 5e-15 on random problems N = 1..8 with condition <= 1e4 (2e-14 at 1.4e4),
-//!   9e-12 at condition 3e8, 2e-10 at 6e9; <= 4e-16 on the scaled IMM design at four operating
-//!   points and rho = 12..100; <= 4e-16 on the same design in SI units (condition 2e25,
-//!   handled by the symplectic balancing); 3e-16 on CAREX 1.3 and 1.4.
+//! - `f64`: <= 7.5e-15 on random problems N = 1..8 with condition <= 1.2e4 (3.2e-14 at
+//!   1.4e4), 6.5e-12 at condition 3e8, 1.6e-10 at 6e9; <= 3.3e-16 on the scaled IMM design at
+//!   four operating points and rho = 12..100; <= 5.1e-16 on the same design in SI units
+//!   (condition 2e25, handled by the symplectic balancing); 2.1e-16 on CAREX 1.3 and 1.4.
+//!   (Before the characteristic-polynomial shifts of step 3: <= 5e-15, 2e-14, 1.6e-11 and
+//!   1.6e-10 on the random problems; the cold Schur form with 3 sweeps instead of 14 rounds
+//!   differently, and one refinement step at `refine_tol` leaves `eps * cond`-level errors.)
 //! - `f32`: <= 2e-7 on the scaled IMM design, 3e-7 on CAREX 1.3 and 1.4, <= 6e-6 on random
 //!   problems with condition <= 1e4 (2e-5 at 1.4e4), 1.5e-3 at condition 3e8 and 2e-4 at 6e9
 //!   (beyond `1 / eps`: where the residual test refuses, `ResidualTooLarge`, the test accepts
@@ -91,6 +104,8 @@
 //! the two `N(N+1)/2`-square LU factors of the Lyapunov operator (10 x 10 at `N = 4`, 36 x 36 at
 //! `N = 8`). A [`Refiner`] keeps one `N(N+1)/2`-square array between calls.
 
+mod charpoly;
+mod eigenbasis;
 mod eigvec;
 mod error;
 mod hamiltonian;
@@ -216,42 +231,59 @@ pub fn solve_care<T: Real, const N: usize>(
 ) -> Result<Solution<T, N>, RiccatiError> {
     let (s, q) = validate(a, s, q, opts)?;
     let bal = hamiltonian::balance(a, &s, &q);
-    let (xb, rcond, eig) = eigen_solution(&bal, None, opts)?;
+    let mut basis = None;
+    let e = eigen_solution(&bal, None, Some(&mut basis), opts)?;
     let steps = opts.max_refinement_steps;
-    finish(&q, &bal, xb, steps, rcond, Some(eig), false, opts)
+    finish(&q, &bal, e.xb, steps, e.rcond, Some((e.eig, basis.as_ref())), false, opts)
+}
+
+/// Where [`eigen_solution`] puts the eigenvector basis of a cold solve, if asked to (a
+/// separate output, so that the hinted solves do not carry it around).
+type BasisOut<'a, T, const N: usize> = Option<&'a mut Option<eigenbasis::EigenBasis<T, N>>>;
+
+/// What steps 3-6 of [`solve_care`] produce.
+struct EigenSolution<T, const N: usize> {
+    /// The balanced `X` of the stable invariant subspace.
+    xb: SMatrix<T, N, N>,
+    /// The reciprocal condition number of `X1` (1-norm).
+    rcond: T,
+    /// The stable eigenvalues.
+    eig: [Complex<T>; N],
 }
 
 /// Steps 3-6 of [`solve_care`] on balanced data: the balanced `X` of the stable invariant
 /// subspace, the rcond of `X1` and the stable eigenvalues. `previous` (approximate
 /// eigenvalues, e.g. the previous tick's stable ones) gives the QR shifts `+-l` (see
-/// `schur::hqr`).
-#[allow(clippy::type_complexity)]
+/// `schur::hqr`); without it, in double precision, the shifts come from the characteristic
+/// polynomial (module `charpoly`). `basis`, if given, receives the eigenvector basis of the
+/// closed loop for the first refinement step (where `eigenbasis::applies`).
 fn eigen_solution<T: Real, const N: usize>(
     bal: &Balanced<T, N>,
     previous: Option<&[Complex<T>; N]>,
+    basis: BasisOut<'_, T, N>,
     opts: &Options<T>,
-) -> Result<(SMatrix<T, N, N>, T, [Complex<T>; N]), RiccatiError> {
+) -> Result<EigenSolution<T, N>, RiccatiError> {
     check_dim::<N>()?;
     // The Schur form works on exactly `2N x 2N` arrays: one monomorphised size per `N`.
     match N {
-        1 => eigen_k::<T, N, 2>(bal, previous, opts),
-        2 => eigen_k::<T, N, 4>(bal, previous, opts),
-        3 => eigen_k::<T, N, 6>(bal, previous, opts),
-        4 => eigen_k::<T, N, 8>(bal, previous, opts),
-        5 => eigen_k::<T, N, 10>(bal, previous, opts),
-        6 => eigen_k::<T, N, 12>(bal, previous, opts),
-        7 => eigen_k::<T, N, 14>(bal, previous, opts),
-        _ => eigen_k::<T, N, 16>(bal, previous, opts),
+        1 => eigen_k::<T, N, 2>(bal, previous, basis, opts),
+        2 => eigen_k::<T, N, 4>(bal, previous, basis, opts),
+        3 => eigen_k::<T, N, 6>(bal, previous, basis, opts),
+        4 => eigen_k::<T, N, 8>(bal, previous, basis, opts),
+        5 => eigen_k::<T, N, 10>(bal, previous, basis, opts),
+        6 => eigen_k::<T, N, 12>(bal, previous, basis, opts),
+        7 => eigen_k::<T, N, 14>(bal, previous, basis, opts),
+        _ => eigen_k::<T, N, 16>(bal, previous, basis, opts),
     }
 }
 
 /// [`eigen_solution`] with `K = 2N`.
-#[allow(clippy::type_complexity)]
 fn eigen_k<T: Real, const N: usize, const K: usize>(
     bal: &Balanced<T, N>,
     previous: Option<&[Complex<T>; N]>,
+    basis_out: BasisOut<'_, T, N>,
     opts: &Options<T>,
-) -> Result<(SMatrix<T, N, N>, T, [Complex<T>; N]), RiccatiError> {
+) -> Result<EigenSolution<T, N>, RiccatiError> {
     if K != 2 * N {
         return Err(RiccatiError::UnsupportedDimension);
     }
@@ -267,7 +299,11 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
     }
     schur::hessenberg(&mut h, &mut z, true);
     let mut shifts = schur::Hints::<T, K>::none();
-    if let Some(e) = previous {
+    let cold_shifts = match previous {
+        None if charpoly::applies::<T>() => charpoly::stable_eigenvalues::<T, N, K>(&h, hnorm),
+        _ => None,
+    };
+    if let Some(e) = previous.or(cold_shifts.as_ref()) {
         // The Hamiltonian's spectrum is `+-l`: each previous stable `l` and its partner `-l`
         // (a complex pair once, by its member with positive imaginary part).
         for l in e.iter().filter(|l| l.im >= T::zero()) {
@@ -293,11 +329,16 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
         return Err(RiccatiError::SingularX1);
     }
     let xt = inv_t * basis.x2.transpose();
+    let basis_eig = basis.eig;
     let xb = sym(&xt.transpose());
     if !all_finite(&xb) {
         return Err(RiccatiError::NonFinite);
     }
-    Ok((xb, rcond, basis.eig))
+    if let Some(out) = basis_out.filter(|_| eigenbasis::applies::<T>()) {
+        *out =
+            Some(eigenbasis::EigenBasis::new(basis.x1, inv_t.transpose(), basis.lam, &basis.eig));
+    }
+    Ok(EigenSolution { xb, rcond, eig: basis_eig })
 }
 
 /// Refines a warm-start `x0` (e.g. the previous control tick's solution) by Newton-Kleinman.
@@ -337,6 +378,11 @@ pub fn refine_care<T: Real, const N: usize>(
     solve_care(a, &s_sym, &q_sym, opts)
 }
 
+/// What a cold solve hands [`finish`]: the Hamiltonian's stable eigenvalues (the closed
+/// loop's) and, where `eigenbasis::applies`, the eigenvector basis for the first step.
+type ColdSolve<'a, T, const N: usize> =
+    Option<([Complex<T>; N], Option<&'a eigenbasis::EigenBasis<T, N>>)>;
+
 /// Newton refinement in balanced coordinates, unbalancing, and the acceptance checks.
 #[allow(clippy::too_many_arguments)]
 fn finish<T: Real, const N: usize>(
@@ -345,27 +391,46 @@ fn finish<T: Real, const N: usize>(
     mut xb: SMatrix<T, N, N>,
     steps: u8,
     rcond: T,
-    hamiltonian_eig: Option<[Complex<T>; N]>,
+    cold: ColdSolve<'_, T, N>,
     certify: bool,
     opts: &Options<T>,
 ) -> Result<Solution<T, N>, RiccatiError> {
     let mut res_b = residual(&bal.a, &bal.s, &bal.q, &xb);
     let mut cert = None;
-    let kept = refine(
-        &bal.a,
-        &bal.s,
-        &bal.q,
-        &mut xb,
-        &mut res_b,
-        steps,
-        opts.refine_tol,
-        certify,
-        &mut cert,
-    )
-    .map_err(|_| RiccatiError::NotStabilizing)?;
+    // A cold solve first refines in its eigenvector basis (module `eigenbasis`): no
+    // factorisation of the Lyapunov operator unless that basis is not accurate enough for a
+    // step. The factorised steps then take over, and their first factorisation gives the
+    // Lyapunov certificate; otherwise the eigenbasis solve gives it.
+    let (mut kept, mut done) = (0, false);
+    // (`applies` again: a compile-time constant, so that single precision links none of it.)
+    let eb = cold.and_then(|(_, eb)| eb).filter(|_| steps > 0 && eigenbasis::applies::<T>());
+    if let Some(eb) = eb {
+        let ac0 = bal.a - bal.s * xb;
+        let (a, s, qb) = (&bal.a, &bal.s, &bal.q);
+        (kept, done) =
+            eigenbasis::refine(eb, a, s, qb, &mut xb, &mut res_b, steps, opts.refine_tol);
+        if done || kept == steps {
+            done = true;
+            cert = eigenbasis::certificate(eb, &ac0);
+        }
+    }
+    if !done {
+        kept += refine(
+            &bal.a,
+            &bal.s,
+            &bal.q,
+            &mut xb,
+            &mut res_b,
+            steps - kept,
+            opts.refine_tol,
+            certify,
+            &mut cert,
+        )
+        .map_err(|_| RiccatiError::NotStabilizing)?;
+    }
     let ac = bal.a - bal.s * xb;
     let bound = cert.as_ref().and_then(|c| c.max_re_bound(&ac));
-    accept(q, bal, &xb, &res_b, kept, rcond, hamiltonian_eig, bound, &ac, None, opts)
+    accept(q, bal, &xb, &res_b, kept, rcond, cold.map(|(e, _)| e), bound, &ac, None, opts)
 }
 
 /// Unbalancing and the acceptance checks (step 8) of a refined balanced `xb` with residual

@@ -238,7 +238,9 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
 /// changes nothing but that entry. Zeroing it is a backward error of `K eps ||H||`, within the iteration's own
 /// `O(K^2 eps ||H||)`; eigenvalues small against `||H||` lose the relative accuracy that the
 /// local test protects, which hinted solves do not need: their `X` is refined and accepted by
-/// the same residual checks (and a cold solve keeps the local test). Both changes together,
+/// the same residual checks. The `f64` cold solve is hinted too, by the characteristic
+/// polynomial's eigenvalues (module `charpoly`); without hints (`f32` cold solves, or shifts
+/// that could not be formed) the local test alone applies. Both changes together,
 /// on the IMM Hamiltonian: with its own eigenvalues as hints, 3 Francis sweeps, the least for
 /// its spectrum (two real pairs, two complex pairs, the last found with the one before it;
 /// test `exact_hints_deflate_a_pair_per_sweep`); with the previous tick's, 9 -> 7

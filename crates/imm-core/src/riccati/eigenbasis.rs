@@ -1,0 +1,370 @@
+//! The cold solve's Lyapunov equations, solved in the stable eigenvector basis.
+//!
+//! The cold solve has the closed loop's eigendecomposition at hand. Let `[X1; X2]` be the
+//! stable basis with `H [X1; X2] = [X1; X2] L`, where `L` is block diagonal with `1 x 1` and
+//! `2 x 2` blocks (see `eigvec::StableBasis::lam`). Its first block row gives
+//! `A X1 - S X2 = X1 L`, so with `X = X2 X1^-1`:
+//!
+//! ```text
+//! Ac = A - S X = X1 L X1^-1.
+//! ```
+//!
+//! A Lyapunov equation `Ac^T D + D Ac = G` then becomes `L^T F + F L = X1^T G X1` for
+//! `F = X1^T D X1`. That is one small Sylvester equation per pair of diagonal blocks, at most
+//! `4 x 4` each, and `D = X1^-T F X1^-1`.
+//!
+//! Cost: four `N x N` products and at most `N(N+1)/2` tiny block solves, against the `N(N+1)/2`-square LU of
+//! the packed Lyapunov operator that `newton::LyapLu` factorises. At `N = 4` that is about
+//! 1.2k instructions per equation instead of 4.7k for the factorisation and two solves
+//! (callgrind). Measured agreement with the factorised solve on 200 random cold solves:
+//! within `1e3 eps / rcond(X1)^2`, at worst 1.9e-12 (test
+//! `lyapunov_agrees_with_the_factorised_operator`).
+//!
+//! Accuracy: the transformation by `X1` costs a factor of about `cond(X1)` over a backward
+//! stable solve. The error in `D` relative to `||D||` is about `cond(X1)^2 eps`. A Newton step
+//! with a relative error `d` in its correction still contracts the error of `X` by a factor
+//! of about `d`, so the step is used only when the correction is small, `||D|| <= sqrt(eps)
+//! ||X||`: the eigenvector `X` was already accurate, and the step removes the rest. Otherwise
+//! the caller takes the factorised Newton step.
+//!
+//! The symmetrised `X` the solve returns differs from `X2 X1^-1` by rounding, so `Ac` above is
+//! the closed loop up to that rounding; the guarded step (the residual must fall) and the
+//! Lyapunov certificate (computed on the true `Ac`) check the result.
+
+use super::newton::{Certificate, Residual, guarded_step, hurwitz_certificate};
+use crate::scalar::{Real, frobenius};
+use nalgebra::{Complex, SMatrix};
+
+/// Whether cold solves refine in the eigenvector basis: in double precision only. Single
+/// precision is not measured with it, and the drive (`f32`) keeps its flash budget (1.2 KiB
+/// left) for the per-tick code; its every-tick solves refine with the kept operator anyway.
+pub(crate) fn applies<T: Real>() -> bool {
+    T::EPSILON < crate::scalar::c::<T>(1e-10)
+}
+
+/// The closed loop `Ac = X1 L X1^-1` of a cold solve's eigenvector basis.
+pub(crate) struct EigenBasis<T, const N: usize> {
+    /// `X1`.
+    pub v: SMatrix<T, N, N>,
+    /// `X1^-1`.
+    pub w: SMatrix<T, N, N>,
+    /// `L`, block diagonal.
+    pub lam: SMatrix<T, N, N>,
+    /// `pair[c]`: a `2 x 2` block of `L` starts at column `c`.
+    pub pair: [bool; N],
+}
+
+impl<T: Real, const N: usize> EigenBasis<T, N> {
+    /// The basis of the stable eigenvalues `eig` (a complex pair as two consecutive entries,
+    /// `Im > 0` first), its `X1`, `X1^-1` and block-diagonal `L`.
+    pub(crate) fn new(
+        v: SMatrix<T, N, N>,
+        w: SMatrix<T, N, N>,
+        lam: SMatrix<T, N, N>,
+        eig: &[Complex<T>; N],
+    ) -> Self {
+        let pair = core::array::from_fn(|c| eig[c].im > T::zero() && c + 1 < N);
+        Self { v, w, lam, pair }
+    }
+
+    /// `D` with `Ac^T D + D Ac = G` (`G` symmetric), symmetric; `None` if a block equation
+    /// is singular or the result is not finite.
+    pub(crate) fn lyapunov(&self, g: &SMatrix<T, N, N>) -> Option<SMatrix<T, N, N>> {
+        let c = self.v.tr_mul(&(g * self.v));
+        let f = block_sylvester(&self.lam, &self.pair, &c)?;
+        let d = self.w.tr_mul(&(f * self.w));
+        let half = T::one() / (T::one() + T::one());
+        let d = (d + d.transpose()) * half;
+        if d.iter().all(|v| v.finite()) { Some(d) } else { None }
+    }
+}
+
+/// Solves `L^T F + F L = C` for block-diagonal `L` (`pair[c]`: a `2 x 2` block starts at
+/// `c`, otherwise `1 x 1`) and symmetric `C`, block by block, `F_qp = F_pq^T`:
+/// `L_p^T F_pq + F_pq L_q = C_pq` is a division for two `1 x 1` blocks, a `2 x 2` system in
+/// closed form for a `2 x 2` and a `1 x 1` block (its determinant is `(a + l)^2 + b^2` for
+/// the pair `a +- i b` and the real `l`, never small next to the pivot sizes), and a `4 x 4`
+/// Kronecker system by Gaussian elimination with partial pivoting for two `2 x 2` blocks.
+fn block_sylvester<T: Real, const N: usize>(
+    lam: &SMatrix<T, N, N>,
+    pair: &[bool; N],
+    c: &SMatrix<T, N, N>,
+) -> Option<SMatrix<T, N, N>> {
+    let mut f = SMatrix::<T, N, N>::zeros();
+    let mut i0 = 0;
+    while i0 < N {
+        let two_p = pair[i0];
+        let mut j0 = i0;
+        while j0 < N {
+            let two_q = pair[j0];
+            match (two_p, two_q) {
+                (false, false) => {
+                    f[(i0, j0)] = c[(i0, j0)] / (lam[(i0, i0)] + lam[(j0, j0)]);
+                }
+                (true, false) | (false, true) => {
+                    // The pair's block [[a, u], [w, a]] and the real l: (L_p^T + l) F = C
+                    // (F a column) or F (l + L_q) = C (F a row); the same 2 x 2 matrix up to
+                    // transposition, [[a + l, w], [u, a + l]] for the column case.
+                    let (k, r) = if two_p { (i0, j0) } else { (j0, i0) };
+                    let (d, u, w) = (lam[(k, k)] + lam[(r, r)], lam[(k, k + 1)], lam[(k + 1, k)]);
+                    let det = d * d - u * w;
+                    let (c0, c1) = (c[(k, r)], c[(k + 1, r)]);
+                    // Column case: [[d, w], [u, d]]^-1 = [[d, -w], [-u, d]] / det. The row
+                    // case F [[d, u], [w, d]] = C^T is its transpose: the same solution.
+                    let (f0, f1) = ((d * c0 - w * c1) / det, (d * c1 - u * c0) / det);
+                    // Both triangles: the copy below reads the upper one.
+                    f[(k, r)] = f0;
+                    f[(k + 1, r)] = f1;
+                    f[(r, k)] = f0;
+                    f[(r, k + 1)] = f1;
+                }
+                (true, true) => {
+                    // Unknown u = i + 2 j for F_pq[i][j].
+                    let mut m = [[T::zero(); 4]; 4];
+                    let mut rhs = [T::zero(); 4];
+                    for j in 0..2 {
+                        for i in 0..2 {
+                            let u = i + 2 * j;
+                            rhs[u] = c[(i0 + i, j0 + j)];
+                            // (L_p^T F)[i][j] = sum_k L_p[k][i] F[k][j].
+                            for k in 0..2 {
+                                m[u][k + 2 * j] += lam[(i0 + k, i0 + i)];
+                            }
+                            // (F L_q)[i][j] = sum_l F[i][l] L_q[l][j].
+                            for l in 0..2 {
+                                m[u][i + 2 * l] += lam[(j0 + l, j0 + j)];
+                            }
+                        }
+                    }
+                    solve4(&mut m, &mut rhs)?;
+                    for j in 0..2 {
+                        for i in 0..2 {
+                            f[(i0 + i, j0 + j)] = rhs[i + 2 * j];
+                        }
+                    }
+                }
+            }
+            j0 += if two_q { 2 } else { 1 };
+        }
+        i0 += if two_p { 2 } else { 1 };
+    }
+    // The lower blocks from the upper ones (a diagonal 2 x 2 block's own lower entry too).
+    for j in 0..N {
+        for i in j + 1..N {
+            f[(i, j)] = f[(j, i)];
+        }
+    }
+    Some(f)
+}
+
+/// Solves `m x = b` in place by Gaussian elimination with partial pivoting; `None` on a zero
+/// or non-finite pivot.
+fn solve4<T: Real>(m: &mut [[T; 4]; 4], b: &mut [T; 4]) -> Option<()> {
+    let n = 4;
+    for k in 0..n {
+        let mut p = k;
+        for r in k + 1..n {
+            if m[r][k].abs() > m[p][k].abs() {
+                p = r;
+            }
+        }
+        if p != k {
+            m.swap(p, k);
+            b.swap(p, k);
+        }
+        let piv = m[k][k];
+        if !(piv != T::zero() && piv.finite()) {
+            return None;
+        }
+        let inv = T::one() / piv;
+        for r in k + 1..n {
+            let f = m[r][k] * inv;
+            if f != T::zero() {
+                for cc in k..n {
+                    let v = m[k][cc];
+                    m[r][cc] -= f * v;
+                }
+                let v = b[k];
+                b[r] -= f * v;
+            }
+        }
+    }
+    for k in (0..n).rev() {
+        let mut v = b[k];
+        for cc in k + 1..n {
+            v -= m[k][cc] * b[cc];
+        }
+        b[k] = v / m[k][k];
+    }
+    Some(())
+}
+
+/// Guarded refinement steps with the eigenbasis operator of the initial `x` (its closed
+/// loop): the first is Newton's step, later ones chord steps on the same operator. A step is
+/// taken only when the eigenbasis solve is accurate enough for it (see the module
+/// documentation): the first if its correction is at most `sqrt(eps) ||X||_F`, a later one if
+/// the error it leaves, about `||D||^2 / ||D_prev||`, is within `tol ||X||_F` (the rule of
+/// `newton::refine`'s chord steps); and, as every step, only if the residual falls. Returns
+/// the number of kept steps and whether refinement is done: the last correction was at most
+/// `tol ||X||_F`, or an accurate step did not lower the residual (refinement stops at the
+/// first rejected step, as in `newton::refine`). Not done means that the eigenbasis solve
+/// was not accurate enough for the next step: the factorised Newton step takes over.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn refine<T: Real, const N: usize>(
+    eb: &EigenBasis<T, N>,
+    a: &SMatrix<T, N, N>,
+    s: &SMatrix<T, N, N>,
+    q: &SMatrix<T, N, N>,
+    x: &mut SMatrix<T, N, N>,
+    res: &mut Residual<T, N>,
+    steps: u8,
+    tol: T,
+) -> (u8, bool) {
+    let mut kept = 0u8;
+    let mut dprev = T::zero();
+    let small = T::EPSILON.sqrt();
+    for _ in 0..steps {
+        if res.rel == T::zero() {
+            return (kept, true);
+        }
+        let Some(d) = eb.lyapunov(&-res.r) else {
+            break;
+        };
+        let (dn, xn) = (frobenius(&d), frobenius(x));
+        let accurate = if kept == 0 { dn <= small * xn } else { dn * dn <= tol * xn * dprev };
+        if !accurate {
+            break;
+        }
+        if !guarded_step(a, s, q, x, &d, res) {
+            // An accurate step that does not lower the residual: `X` is at the residual's
+            // rounding floor, where a factorised step would not help either.
+            return (kept, true);
+        }
+        kept += 1;
+        if dn <= tol * xn {
+            return (kept, true);
+        }
+        dprev = dn;
+    }
+    (kept, false)
+}
+
+/// The Lyapunov certificate of `ac` (the closed loop of the basis's `X`) from the eigenbasis
+/// solve of `Ac^T P + P Ac = -I`, if `newton::hurwitz_certificate` accepts it.
+pub(crate) fn certificate<T: Real, const N: usize>(
+    eb: &EigenBasis<T, N>,
+    ac: &SMatrix<T, N, N>,
+) -> Option<Certificate<T, N>> {
+    let p = eb.lyapunov(&-SMatrix::<T, N, N>::identity())?;
+    hurwitz_certificate(ac, &p).map(|_| Certificate { p })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::newton::{LyapLu, residual};
+    use super::super::{Options, eigen_solution, hamiltonian, lqr_quadratic};
+    use super::*;
+    use crate::scalar::frobenius;
+    extern crate std;
+
+    fn rnd_matrix<const R: usize, const C: usize>(seed: &mut u64) -> SMatrix<f64, R, C> {
+        SMatrix::from_fn(|_, _| {
+            *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        })
+    }
+
+    /// Every block layout: `L^T F + F L = C` holds to rounding, and `F` is symmetric.
+    #[test]
+    fn block_sylvester_solves_every_layout() {
+        let mut seed = 3u64;
+        // Blocks of sizes 2-1-2 and 1-2-2-1 (pairs a +- i b with unequal scalings).
+        for layout in [&[2usize, 1, 2][..], &[1, 2, 2, 1][..]] {
+            let n: usize = layout.iter().sum();
+            assert!(n <= 6);
+            let mut lam = SMatrix::<f64, 6, 6>::zeros();
+            let mut pair = [false; 6];
+            let mut c0 = 0;
+            for (k, &w) in layout.iter().enumerate() {
+                let a = -1.0 - k as f64;
+                if w == 1 {
+                    lam[(c0, c0)] = a;
+                } else {
+                    let (b, r) = (2.0 + k as f64, 0.5 + 0.3 * k as f64);
+                    lam[(c0, c0)] = a;
+                    lam[(c0 + 1, c0 + 1)] = a;
+                    lam[(c0, c0 + 1)] = b * r;
+                    lam[(c0 + 1, c0)] = -b / r;
+                    pair[c0] = true;
+                }
+                c0 += w;
+            }
+            // Pad to 6 with real blocks.
+            for c in c0..6 {
+                lam[(c, c)] = -0.5 - c as f64;
+            }
+            let m = rnd_matrix::<6, 6>(&mut seed);
+            let c = m + m.transpose();
+            let f = block_sylvester(&lam, &pair, &c).unwrap();
+            let res = lam.transpose() * f + f * lam - c;
+            assert!(frobenius(&res) <= 1e-14 * frobenius(&c), "{layout:?}: {}", frobenius(&res));
+            assert!(frobenius(&(f - f.transpose())) <= 1e-15 * frobenius(&f));
+        }
+    }
+
+    /// On cold solves of random problems the eigenbasis solve agrees with the factorised
+    /// Lyapunov operator to `cond(X1)^2`-level rounding (printed).
+    #[test]
+    fn lyapunov_agrees_with_the_factorised_operator() {
+        let mut seed = 11u64;
+        let mut worst = 0.0f64;
+        for _ in 0..200 {
+            let a = rnd_matrix::<4, 4>(&mut seed);
+            let b = rnd_matrix::<4, 2>(&mut seed);
+            let s = lqr_quadratic(&b, &SMatrix::<f64, 2, 2>::identity()).unwrap();
+            let q = SMatrix::<f64, 4, 4>::identity();
+            let bal = hamiltonian::balance(&a, &s, &q);
+            let mut basis = None;
+            let Ok(e) = eigen_solution(&bal, None, Some(&mut basis), &Options::default()) else {
+                continue;
+            };
+            let ac = bal.a - bal.s * e.xb;
+            let g = rnd_matrix::<4, 4>(&mut seed);
+            let g = g + g.transpose();
+            let d = basis.unwrap().lyapunov(&g).unwrap();
+            let [d_lu] = LyapLu::<f64, 10>::new().factor_solve::<4, 1>(&ac, [&g]).unwrap();
+            let rel = frobenius(&(d - d_lu)) / frobenius(&d_lu);
+            let tol = 1e3 * f64::EPSILON / (e.rcond * e.rcond);
+            assert!(rel <= tol, "{rel:e} > {tol:e} (rcond {:e})", e.rcond);
+            worst = worst.max(rel);
+        }
+        std::println!("worst relative difference {worst:.1e}");
+    }
+
+    /// A basis too far from the solution for its solve (a correction above `sqrt(eps) ||X||`)
+    /// takes no step and leaves `X` as it was; an accurate one takes one and converges.
+    #[test]
+    fn refine_takes_only_accurate_steps() {
+        let mut seed = 5u64;
+        let a = rnd_matrix::<4, 4>(&mut seed);
+        let b = rnd_matrix::<4, 2>(&mut seed);
+        let s = lqr_quadratic(&b, &SMatrix::<f64, 2, 2>::identity()).unwrap();
+        let q = SMatrix::<f64, 4, 4>::identity();
+        let bal = hamiltonian::balance(&a, &s, &q);
+        let mut basis = None;
+        let e = eigen_solution(&bal, None, Some(&mut basis), &Options::default()).unwrap();
+        let basis = basis.unwrap();
+        let tol = 100.0 * f64::EPSILON;
+        let mut x = e.xb;
+        let mut res = residual(&bal.a, &bal.s, &bal.q, &x);
+        let (kept, done) = refine(&basis, &bal.a, &bal.s, &bal.q, &mut x, &mut res, 2, tol);
+        assert!(kept >= 1 && done, "kept {kept}, done {done}");
+        assert!(res.rel <= 1e-15, "{:e}", res.rel);
+        let far = e.xb * (1.0 + 1e-6);
+        let mut x = far;
+        let mut res = residual(&bal.a, &bal.s, &bal.q, &x);
+        let (kept, done) = refine(&basis, &bal.a, &bal.s, &bal.q, &mut x, &mut res, 2, tol);
+        assert_eq!((kept, done), (0, false));
+        assert_eq!(x, far);
+    }
+}
