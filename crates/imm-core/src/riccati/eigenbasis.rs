@@ -261,8 +261,9 @@ pub(crate) fn certificate<T: Real, const N: usize>(
 
 #[cfg(test)]
 mod tests {
+    use super::super::hamiltonian::Balanced;
     use super::super::newton::{LyapLu, residual};
-    use super::super::{Options, eigen_solution, hamiltonian, lqr_quadratic};
+    use super::super::{EigenSolution, Options, eigen_solution, hamiltonian, lqr_quadratic};
     use super::*;
     use crate::scalar::frobenius;
     extern crate std;
@@ -272,6 +273,22 @@ mod tests {
             *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         })
+    }
+
+    /// Steps 2-6 of a cold solve of a random LQR problem (`N = 4`, two inputs): the balanced
+    /// data, the eigenvector solution and its basis; `None` if the solve fails.
+    #[allow(clippy::type_complexity)]
+    fn cold_solve(
+        seed: &mut u64,
+    ) -> Option<(Balanced<f64, 4>, EigenSolution<f64, 4>, EigenBasis<f64, 4>)> {
+        let a = rnd_matrix::<4, 4>(seed);
+        let b = rnd_matrix::<4, 2>(seed);
+        let s = lqr_quadratic(&b, &SMatrix::<f64, 2, 2>::identity()).unwrap();
+        let q = SMatrix::<f64, 4, 4>::identity();
+        let bal = hamiltonian::balance(&a, &s, &q);
+        let mut basis = None;
+        let e = eigen_solution(&bal, None, Some(&mut basis), &Options::default()).ok()?;
+        Some((bal, e, basis?))
     }
 
     /// Every block layout: `L^T F + F L = C` holds to rounding, and `F` is symmetric.
@@ -319,19 +336,13 @@ mod tests {
         let mut seed = 11u64;
         let mut worst = 0.0f64;
         for _ in 0..200 {
-            let a = rnd_matrix::<4, 4>(&mut seed);
-            let b = rnd_matrix::<4, 2>(&mut seed);
-            let s = lqr_quadratic(&b, &SMatrix::<f64, 2, 2>::identity()).unwrap();
-            let q = SMatrix::<f64, 4, 4>::identity();
-            let bal = hamiltonian::balance(&a, &s, &q);
-            let mut basis = None;
-            let Ok(e) = eigen_solution(&bal, None, Some(&mut basis), &Options::default()) else {
+            let Some((bal, e, basis)) = cold_solve(&mut seed) else {
                 continue;
             };
             let ac = bal.a - bal.s * e.xb;
             let g = rnd_matrix::<4, 4>(&mut seed);
             let g = g + g.transpose();
-            let d = basis.unwrap().lyapunov(&g).unwrap();
+            let d = basis.lyapunov(&g).unwrap();
             let [d_lu] = LyapLu::<f64, 10>::new().factor_solve::<4, 1>(&ac, [&g]).unwrap();
             let rel = frobenius(&(d - d_lu)) / frobenius(&d_lu);
             let tol = 1e3 * f64::EPSILON / (e.rcond * e.rcond);
@@ -345,15 +356,7 @@ mod tests {
     /// takes no step and leaves `X` as it was; an accurate one takes one and converges.
     #[test]
     fn refine_takes_only_accurate_steps() {
-        let mut seed = 5u64;
-        let a = rnd_matrix::<4, 4>(&mut seed);
-        let b = rnd_matrix::<4, 2>(&mut seed);
-        let s = lqr_quadratic(&b, &SMatrix::<f64, 2, 2>::identity()).unwrap();
-        let q = SMatrix::<f64, 4, 4>::identity();
-        let bal = hamiltonian::balance(&a, &s, &q);
-        let mut basis = None;
-        let e = eigen_solution(&bal, None, Some(&mut basis), &Options::default()).unwrap();
-        let basis = basis.unwrap();
+        let (bal, e, basis) = cold_solve(&mut 5u64).unwrap();
         let tol = 100.0 * f64::EPSILON;
         let mut x = e.xb;
         let mut res = residual(&bal.a, &bal.s, &bal.q, &x);
