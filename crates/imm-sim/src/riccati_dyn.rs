@@ -68,6 +68,7 @@ use core::fmt;
 
 use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Mat, MatRef, Side, c64};
+use imm_core::riccati::sylvester::block_sylvester;
 
 /// Relative symmetry tolerance for `S` and `Q`: `max |M - M^T| <= SYMMETRY_RTOL * max |M|`.
 /// Data computed as `B R^-1 B^T` in floating point is symmetric to a few ulps; anything beyond
@@ -1471,24 +1472,26 @@ pub fn lyapunov_schur(schur: &RealSchur, c: MatRef<'_, f64>) -> Option<Mat<f64>>
                     rhs[ii + p * jj] = v;
                 }
             }
-            // (I_q (x) T_kk^T + T_ll^T (x) I_p) vec(Y_kl) = vec(rhs).
-            let dim = p * q;
-            let mut m = [[0.0_f64; 4]; 4];
-            for jj in 0..q {
-                for ii in 0..p {
-                    let row = ii + p * jj;
-                    for a in 0..p {
-                        m[row][a + p * jj] += t[(k0 + a, k0 + ii)];
-                    }
-                    for b in 0..q {
-                        m[row][ii + p * b] += t[(l0 + b, l0 + jj)];
+            // T_kk^T Y_kl + Y_kl T_ll = rhs, the core's smallest Sylvester solve.
+            let block = |k0: usize, p: usize| {
+                let mut b = [[0.0_f64; 2]; 2];
+                for (a, row) in b.iter_mut().enumerate().take(p) {
+                    for (c, v) in row.iter_mut().enumerate().take(p) {
+                        *v = t[(k0 + a, k0 + c)];
                     }
                 }
-            }
-            let sol = solve_small(&mut m, &mut rhs, dim)?;
+                b
+            };
+            let mut cb = [[0.0_f64; 2]; 2];
             for jj in 0..q {
                 for ii in 0..p {
-                    let v = sol[ii + p * jj];
+                    cb[ii][jj] = rhs[ii + p * jj];
+                }
+            }
+            let sol = block_sylvester(&block(k0, p), p, &block(l0, q), q, &cb)?;
+            for jj in 0..q {
+                for ii in 0..p {
+                    let v = sol[ii][jj];
                     y[(k0 + ii, l0 + jj)] = v;
                     y[(l0 + jj, k0 + ii)] = v;
                 }
@@ -1499,54 +1502,6 @@ pub fn lyapunov_schur(schur: &RealSchur, c: MatRef<'_, f64>) -> Option<Mat<f64>>
     let mut d = Mat::from_fn(n, n, |i, j| db[(i, j)] / (scale(i) * scale(j)));
     symmetrise(&mut d);
     all_finite(d.as_ref()).then_some(d)
-}
-
-/// Solves the `dim x dim` (`dim <= 4`) system `m x = rhs` by Gaussian elimination with complete
-/// pivoting; `None` if a pivot is exactly zero or the solution is not finite.
-fn solve_small(m: &mut [[f64; 4]; 4], rhs: &mut [f64; 4], dim: usize) -> Option<[f64; 4]> {
-    let mut perm = [0_usize, 1, 2, 3];
-    for k in 0..dim {
-        let (mut pi, mut pj, mut best) = (k, k, -1.0_f64);
-        for i in k..dim {
-            for j in k..dim {
-                if m[i][j].abs() > best {
-                    best = m[i][j].abs();
-                    (pi, pj) = (i, j);
-                }
-            }
-        }
-        if !(best > 0.0) {
-            return None;
-        }
-        m.swap(k, pi);
-        rhs.swap(k, pi);
-        if pj != k {
-            for row in m.iter_mut() {
-                row.swap(k, pj);
-            }
-            perm.swap(k, pj);
-        }
-        for i in k + 1..dim {
-            let f = m[i][k] / m[k][k];
-            for j in k..dim {
-                m[i][j] -= f * m[k][j];
-            }
-            rhs[i] -= f * rhs[k];
-        }
-    }
-    let mut x = [0.0_f64; 4];
-    for i in (0..dim).rev() {
-        let mut v = rhs[i];
-        for j in i + 1..dim {
-            v -= m[i][j] * x[j];
-        }
-        x[i] = v / m[i][i];
-    }
-    let mut out = [0.0_f64; 4];
-    for k in 0..dim {
-        out[perm[k]] = x[k];
-    }
-    out[..dim].iter().all(|v| v.is_finite()).then_some(out)
 }
 
 /// Solves the Lyapunov equation `F^T D + D F = C` (`C` symmetric) for symmetric `D` by

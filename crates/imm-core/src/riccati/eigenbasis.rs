@@ -15,7 +15,7 @@
 //!
 //! Cost: four `N x N` products and at most `N(N+1)/2` tiny block solves, against the `N(N+1)/2`-square LU of
 //! the packed Lyapunov operator that `newton::LyapLu` factorises. At `N = 4` that is about
-//! 1.2k instructions per equation instead of 4.7k for the factorisation and two solves
+//! 1.6k instructions per equation instead of 4.7k for the factorisation and two solves
 //! (callgrind). Measured agreement with the factorised solve on 200 random cold solves:
 //! within `1e3 eps / rcond(X1)^2`, at worst 1.9e-12 (test
 //! `lyapunov_agrees_with_the_factorised_operator`).
@@ -32,6 +32,7 @@
 //! Lyapunov certificate (computed on the true `Ac`) check the result.
 
 use super::newton::{Certificate, Residual, guarded_step, hurwitz_certificate};
+use super::sylvester::block_sylvester;
 use crate::scalar::{Real, frobenius};
 use nalgebra::{Complex, SMatrix};
 
@@ -71,7 +72,7 @@ impl<T: Real, const N: usize> EigenBasis<T, N> {
     /// is singular or the result is not finite.
     pub(crate) fn lyapunov(&self, g: &SMatrix<T, N, N>) -> Option<SMatrix<T, N, N>> {
         let c = self.v.tr_mul(&(g * self.v));
-        let f = block_sylvester(&self.lam, &self.pair, &c)?;
+        let f = block_diagonal_lyapunov(&self.lam, &self.pair, &c)?;
         let d = self.w.tr_mul(&(f * self.w));
         let half = T::one() / (T::one() + T::one());
         let d = (d + d.transpose()) * half;
@@ -83,9 +84,9 @@ impl<T: Real, const N: usize> EigenBasis<T, N> {
 /// `c`, otherwise `1 x 1`) and symmetric `C`, block by block, `F_qp = F_pq^T`:
 /// `L_p^T F_pq + F_pq L_q = C_pq` is a division for two `1 x 1` blocks, a `2 x 2` system in
 /// closed form for a `2 x 2` and a `1 x 1` block (its determinant is `(a + l)^2 + b^2` for
-/// the pair `a +- i b` and the real `l`, never small next to the pivot sizes), and a `4 x 4`
-/// Kronecker system by Gaussian elimination with partial pivoting for two `2 x 2` blocks.
-fn block_sylvester<T: Real, const N: usize>(
+/// the pair `a +- i b` and the real `l`, never small next to the pivot sizes), and
+/// [`super::sylvester::block_sylvester`] for two `2 x 2` blocks.
+fn block_diagonal_lyapunov<T: Real, const N: usize>(
     lam: &SMatrix<T, N, N>,
     pair: &[bool; N],
     c: &SMatrix<T, N, N>,
@@ -119,27 +120,18 @@ fn block_sylvester<T: Real, const N: usize>(
                     f[(r, k + 1)] = f1;
                 }
                 (true, true) => {
-                    // Unknown u = i + 2 j for F_pq[i][j].
-                    let mut m = [[T::zero(); 4]; 4];
-                    let mut rhs = [T::zero(); 4];
-                    for j in 0..2 {
-                        for i in 0..2 {
-                            let u = i + 2 * j;
-                            rhs[u] = c[(i0 + i, j0 + j)];
-                            // (L_p^T F)[i][j] = sum_k L_p[k][i] F[k][j].
-                            for k in 0..2 {
-                                m[u][k + 2 * j] += lam[(i0 + k, i0 + i)];
-                            }
-                            // (F L_q)[i][j] = sum_l F[i][l] L_q[l][j].
-                            for l in 0..2 {
-                                m[u][i + 2 * l] += lam[(j0 + l, j0 + j)];
-                            }
-                        }
-                    }
-                    solve4(&mut m, &mut rhs)?;
-                    for j in 0..2 {
-                        for i in 0..2 {
-                            f[(i0 + i, j0 + j)] = rhs[i + 2 * j];
+                    let block = |k0: usize| {
+                        [
+                            [lam[(k0, k0)], lam[(k0, k0 + 1)]],
+                            [lam[(k0 + 1, k0)], lam[(k0 + 1, k0 + 1)]],
+                        ]
+                    };
+                    let cb =
+                        [[c[(i0, j0)], c[(i0, j0 + 1)]], [c[(i0 + 1, j0)], c[(i0 + 1, j0 + 1)]]];
+                    let fb = block_sylvester(&block(i0), 2, &block(j0), 2, &cb)?;
+                    for (i, row) in fb.iter().enumerate() {
+                        for (j, v) in row.iter().enumerate() {
+                            f[(i0 + i, j0 + j)] = *v;
                         }
                     }
                 }
@@ -155,48 +147,6 @@ fn block_sylvester<T: Real, const N: usize>(
         }
     }
     Some(f)
-}
-
-/// Solves `m x = b` in place by Gaussian elimination with partial pivoting; `None` on a zero
-/// or non-finite pivot.
-fn solve4<T: Real>(m: &mut [[T; 4]; 4], b: &mut [T; 4]) -> Option<()> {
-    let n = 4;
-    for k in 0..n {
-        let mut p = k;
-        for r in k + 1..n {
-            if m[r][k].abs() > m[p][k].abs() {
-                p = r;
-            }
-        }
-        if p != k {
-            m.swap(p, k);
-            b.swap(p, k);
-        }
-        let piv = m[k][k];
-        if !(piv != T::zero() && piv.finite()) {
-            return None;
-        }
-        let inv = T::one() / piv;
-        for r in k + 1..n {
-            let f = m[r][k] * inv;
-            if f != T::zero() {
-                for cc in k..n {
-                    let v = m[k][cc];
-                    m[r][cc] -= f * v;
-                }
-                let v = b[k];
-                b[r] -= f * v;
-            }
-        }
-    }
-    for k in (0..n).rev() {
-        let mut v = b[k];
-        for cc in k + 1..n {
-            v -= m[k][cc] * b[cc];
-        }
-        b[k] = v / m[k][k];
-    }
-    Some(())
 }
 
 /// Guarded refinement steps with the eigenbasis operator of the initial `x` (its closed
@@ -293,7 +243,7 @@ mod tests {
 
     /// Every block layout: `L^T F + F L = C` holds to rounding, and `F` is symmetric.
     #[test]
-    fn block_sylvester_solves_every_layout() {
+    fn block_diagonal_lyapunov_solves_every_layout() {
         let mut seed = 3u64;
         // Blocks of sizes 2-1-2 and 1-2-2-1 (pairs a +- i b with unequal scalings).
         for layout in [&[2usize, 1, 2][..], &[1, 2, 2, 1][..]] {
@@ -322,7 +272,7 @@ mod tests {
             }
             let m = rnd_matrix::<6, 6>(&mut seed);
             let c = m + m.transpose();
-            let f = block_sylvester(&lam, &pair, &c).unwrap();
+            let f = block_diagonal_lyapunov(&lam, &pair, &c).unwrap();
             let res = lam.transpose() * f + f * lam - c;
             assert!(frobenius(&res) <= 1e-14 * frobenius(&c), "{layout:?}: {}", frobenius(&res));
             assert!(frobenius(&(f - f.transpose())) <= 1e-15 * frobenius(&f));

@@ -114,6 +114,7 @@ mod newton;
 mod options;
 mod rho;
 mod schur;
+pub mod sylvester;
 mod symeig;
 pub mod warm;
 pub use error::RiccatiError;
