@@ -5,13 +5,15 @@
 //! `riccati/n4_f64`, `warm` = `riccati/n4_f64_warm` (the `Refiner` walking the stroke; it also
 //! prints how many calls were chord-only, refreshed or cold), `warm_newton` =
 //! `riccati/n4_f64_warm_newton`, `warm_default` = `riccati/n4_f64_warm_default`; `tick_every`
-//! and `tick_warm` = `tick/every_tick_f64` and `tick/warm_f64` (controller ticks); and `vd1` =
-//! one `closed_loop/vd1_every_tick` run.
+//! and `tick_warm` = `tick/every_tick_f64` and `tick/warm_f64` (controller ticks); `n8` =
+//! `riccati/n8_f64` (its random `N = 8` LQR problem, default options); and `vd1` = one
+//! `closed_loop/vd1_every_tick` run.
 
 use imm_control::core::control::GainPolicy;
 use imm_control::core::riccati::{
-    Options, RefineKind, Refiner, lyapunov_unknowns, refine_care, solve_care,
+    Options, RefineKind, Refiner, lqr_quadratic, lyapunov_unknowns, refine_care, solve_care,
 };
+use nalgebra::SMatrix;
 use std::hint::black_box;
 
 #[path = "../benches/support/imm_case.rs"]
@@ -78,6 +80,15 @@ fn main() {
         );
         return;
     }
+    if mode == "n8" {
+        let (a8, s8, q8) = n8_problem();
+        for _ in 0..reps {
+            let sol = solve_care(black_box(&a8), black_box(&s8), black_box(&q8), &o);
+            steps += u32::from(sol.expect("solvable").diagnostics.refinement_steps);
+        }
+        println!("{mode}: {reps} solves, {steps} refinement steps kept");
+        return;
+    }
     for _ in 0..reps {
         let sol = match mode {
             "warm_newton" => {
@@ -91,4 +102,19 @@ fn main() {
         steps += u32::from(sol.expect("solvable").diagnostics.refinement_steps);
     }
     println!("{mode}: {reps} solves, {steps} refinement steps kept");
+}
+
+/// The problem of `riccati/n8_f64` (`benches/riccati.rs`): a deterministic pseudo-random
+/// stabilisable LQR problem, `N = 8`, two inputs.
+#[allow(clippy::type_complexity)]
+fn n8_problem() -> (SMatrix<f64, 8, 8>, SMatrix<f64, 8, 8>, SMatrix<f64, 8, 8>) {
+    let mut seed = 12345u64;
+    let mut rnd = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    };
+    let a8 = SMatrix::<f64, 8, 8>::from_fn(|_, _| rnd());
+    let b8 = SMatrix::<f64, 8, 2>::from_fn(|_, _| rnd());
+    let s8 = lqr_quadratic(&b8, &SMatrix::<f64, 2, 2>::identity()).expect("R is positive definite");
+    (a8, s8, SMatrix::<f64, 8, 8>::identity())
 }

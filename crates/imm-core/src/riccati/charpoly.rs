@@ -53,40 +53,44 @@ pub(crate) fn applies<T: Real>() -> bool {
 /// ```
 ///
 /// (1-based; `p_0 = 1`), of `sigma h` (the entries scaled on the fly).
+///
+/// Each `p_i` (`i < K`) is kept with its leading 1 in a length-`K` row, zero above its
+/// degree, so that every term of the recurrence is a full-row update with a compile-time
+/// length (unrolled and vectorised; the zeros add exact zeros, so the coefficients are those
+/// of the term-by-term recurrence).
 fn charpoly_hessenberg<T: Real, const K: usize>(h: &Sq<T, K>, sigma: T) -> [T; K] {
     let zero = T::zero();
-    // p[i - 1][k]: coefficient of x^k in p_i (k < i; the leading 1 implied).
+    // p[d]: the coefficients of p_d (d < K), leading 1 included.
     let mut p: Sq<T, K> = [[zero; K]; K];
+    p[0][0] = T::one();
+    let mut out = [zero; K];
     for i in 1..=K {
         let alpha = sigma * h[i - 1][i - 1];
-        let (lower, upper) = p.split_at_mut(i - 1);
-        let cur = &mut upper[0];
-        // (x - alpha) p_{i-1}.
-        match lower.last() {
-            None => cur[0] = -alpha,
-            Some(prev) => {
-                cur[0] = -alpha * prev[0];
-                for k in 1..i - 1 {
-                    cur[k] = prev[k - 1] - alpha * prev[k];
-                }
-                cur[i - 1] = prev[i - 2] - alpha;
-            }
+        // (x - alpha) p_{i-1}; for i = K the shifted leading 1 (degree K) is implied.
+        let prev = &p[i - 1];
+        let mut cur = [zero; K];
+        for k in (1..K).rev() {
+            cur[k] = prev[k - 1];
         }
-        // The terms through the subdiagonal products: w p_{i-m-1}, monic of degree i-m-1.
+        for (c, &o) in cur.iter_mut().zip(prev.iter()) {
+            *c -= alpha * o;
+        }
+        // The terms through the subdiagonal products: w p_{i-m-1}.
         let mut beta = T::one();
         for m in 1..i {
             beta *= sigma * h[i - m][i - m - 1];
             let w = sigma * h[i - m - 1][i - 1] * beta;
-            let d = i - m - 1;
-            if d > 0 {
-                for (c, o) in cur[..d].iter_mut().zip(lower[d - 1][..d].iter()) {
-                    *c -= w * *o;
-                }
+            for (c, &o) in cur.iter_mut().zip(p[i - m - 1].iter()) {
+                *c -= w * o;
             }
-            cur[d] -= w;
+        }
+        if i < K {
+            p[i] = cur;
+        } else {
+            out = cur;
         }
     }
-    p[K - 1]
+    out
 }
 
 /// The principal square root of `z` (`Re >= 0`), by the real formula (no polar form: two

@@ -237,7 +237,7 @@ mod tests {
         let q = SMatrix::<f64, 4, 4>::identity();
         let bal = hamiltonian::balance(&a, &s, &q);
         let mut basis = None;
-        let e = eigen_solution(&bal, None, Some(&mut basis), &Options::default()).ok()?;
+        let e = eigen_solution(&bal, None, Some(&mut basis), false, &Options::default()).ok()?;
         Some((bal, e, basis?))
     }
 

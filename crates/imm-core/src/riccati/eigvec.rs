@@ -49,12 +49,7 @@ pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
     if stable != N {
         return Err(RiccatiError::StableCount { stable: stable as u8, expected: N as u8 });
     }
-    let mut out = StableBasis {
-        x1: SMatrix::zeros(),
-        x2: SMatrix::zeros(),
-        eig: [Complex::new(zero, zero); N],
-        lam: SMatrix::zeros(),
-    };
+    let mut out = StableBasis::zeros();
     let smin = {
         let v = T::EPSILON * hnorm;
         if v > T::MIN_POSITIVE { v } else { T::MIN_POSITIVE }
@@ -143,61 +138,102 @@ pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
                 }
             }
         }
-        // v = Z y, written as one (real) or two (real, imaginary) columns.
-        let mut nre = zero;
-        let mut nim = zero;
-        let mut vre = [zero; K];
-        let mut vim = [zero; K];
-        // `z` holds `Z^T` (see `schur::hessenberg`): accumulate row by row (contiguous), each
-        // entry summed over `j` in the same order as a dot product would.
-        for (zj, yj) in z.iter().zip(y.iter()).take(kend + 1) {
-            for ((vr, vi), &zv) in vre.iter_mut().zip(vim.iter_mut()).zip(zj.iter()) {
-                *vr += zv * yj.re;
-                *vi += zv * yj.im;
-            }
-        }
-        for (&sr, &si) in vre.iter().zip(vim.iter()).take(n2) {
-            nre += sr * sr;
-            nim += si * si;
-        }
-        let mut put = |col: usize, v: &[T; K], nrm: T| -> Result<(), RiccatiError> {
-            let nrm = nrm.sqrt();
-            if !(nrm.finite() && nrm > zero) {
-                return Err(RiccatiError::SingularX1);
-            }
-            let inv = T::one() / nrm;
-            for r in 0..N {
-                out.x1[(r, col)] = v[r] * inv;
-                out.x2[(r, col)] = v[r + N] * inv;
-            }
-            Ok(())
-        };
-        if col >= N {
+        if col + width > N {
             return Err(RiccatiError::StableCount { stable: stable as u8, expected: N as u8 });
         }
-        put(col, &vre, nre)?;
-        out.eig[col] = lam;
-        out.lam[(col, col)] = lam.re;
-        col += 1;
-        if pair {
-            if col >= N {
-                return Err(RiccatiError::StableCount { stable: stable as u8, expected: N as u8 });
-            }
-            put(col, &vim, nim)?;
-            out.eig[col] = lam.conj();
-            // H Re v = a Re v - b Im v, H Im v = b Re v + a Im v, in the normalised columns.
-            let r = (nre / nim).sqrt();
-            out.lam[(col, col)] = lam.re;
-            out.lam[(col - 1, col)] = lam.im * r;
-            out.lam[(col, col - 1)] = -lam.im / r;
-            col += 1;
-        }
+        let yre = y.map(|v| v.re);
+        let yim = y.map(|v| v.im);
+        let (vre, vim) = back_transform(z, &yre, &yim, kend + 1);
+        out.put(col, &vre, &vim, lam, pair)?;
+        col += width;
         k += width;
     }
     if col != N {
         return Err(RiccatiError::StableCount { stable: col as u8, expected: N as u8 });
     }
     Ok(out)
+}
+
+/// `v = Z y` for `y = yre + i yim` with nonzero entries `y[..len]`, as its real and imaginary
+/// parts; `z`
+/// holds `Z^T` (see `schur::hessenberg`): accumulated row by row (contiguous), each entry
+/// summed over `j` in the same order as a dot product would.
+pub(crate) fn back_transform<T: Real, const K: usize>(
+    z: &Sq<T, K>,
+    yre: &[T; K],
+    yim: &[T; K],
+    len: usize,
+) -> ([T; K], [T; K]) {
+    let mut vre = [T::zero(); K];
+    let mut vim = [T::zero(); K];
+    for ((zj, &yr), &yi) in z.iter().zip(yre.iter()).zip(yim.iter()).take(len) {
+        for ((vr, vi), &zv) in vre.iter_mut().zip(vim.iter_mut()).zip(zj.iter()) {
+            *vr += zv * yr;
+            *vi += zv * yi;
+        }
+    }
+    (vre, vim)
+}
+
+impl<T: Real, const N: usize> StableBasis<T, N> {
+    /// All zero, to be filled by [`Self::put`].
+    pub(crate) fn zeros() -> Self {
+        let zero = T::zero();
+        Self {
+            x1: SMatrix::zeros(),
+            x2: SMatrix::zeros(),
+            eig: [Complex::new(zero, zero); N],
+            lam: SMatrix::zeros(),
+        }
+    }
+
+    /// Writes the eigenvector `v = vre + i vim` (length `2N`) of the stable eigenvalue `lam`
+    /// at column `col`: its real part, and for a complex pair (`pair`, `Im lam > 0`, two
+    /// columns) also its imaginary part, each normalised to unit length, with the eigenvalues
+    /// and `L`'s block. `col + 1 + pair <= N` is the caller's.
+    pub(crate) fn put<const K: usize>(
+        &mut self,
+        col: usize,
+        vre: &[T; K],
+        vim: &[T; K],
+        lam: Complex<T>,
+        pair: bool,
+    ) -> Result<(), RiccatiError> {
+        let zero = T::zero();
+        let (mut nre, mut nim) = (zero, zero);
+        for (&sr, &si) in vre.iter().zip(vim.iter()).take(2 * N) {
+            nre += sr * sr;
+            nim += si * si;
+        }
+        let mut column = |col: usize, v: &[T; K], nrm: T| -> Result<(), RiccatiError> {
+            let nrm = nrm.sqrt();
+            if !(nrm.finite() && nrm > zero) {
+                return Err(RiccatiError::SingularX1);
+            }
+            let inv = T::one() / nrm;
+            for r in 0..N {
+                self.x1[(r, col)] = v[r] * inv;
+                self.x2[(r, col)] = v[r + N] * inv;
+            }
+            Ok(())
+        };
+        column(col, vre, nre)?;
+        if pair {
+            column(col + 1, vim, nim)?;
+        }
+        self.eig[col] = lam;
+        self.lam[(col, col)] = lam.re;
+        if pair {
+            let c = col + 1;
+            self.eig[c] = lam.conj();
+            // H Re v = a Re v - b Im v, H Im v = b Re v + a Im v, in the normalised columns.
+            let r = (nre / nim).sqrt();
+            self.lam[(c, c)] = lam.re;
+            self.lam[(col, c)] = lam.im * r;
+            self.lam[(c, col)] = -lam.im / r;
+        }
+        Ok(())
+    }
 }
 
 #[inline(always)]

@@ -202,7 +202,7 @@ fn attempt<T: Real, const N: usize, const MM: usize>(
         Some(op) => op.balanced(a, s, q)?,
         None => hamiltonian::balance(a, s, q),
     };
-    let e = eigen_solution(&bal, hints.shifts().as_ref(), None, opts).ok()?;
+    let e = eigen_solution(&bal, hints.shifts().as_ref(), None, false, opts).ok()?;
     let (mut xb, rcond, eig) = (e.xb, e.rcond, e.eig);
     let mut res = residual(&bal.a, &bal.s, &bal.q, &xb);
     let steps = opts.max_refinement_steps;

@@ -26,7 +26,13 @@
 //!    that distance of the axis).
 //! 5. Eigenvectors of the stable eigenvalues by back-substitution on `T`, mapped by `Z`; a
 //!    complex pair contributes its real and imaginary parts. This basis `[X1; X2]` spans the
-//!    stable invariant subspace.
+//!    stable invariant subspace. In `f64` at `N <= 4` (with at least one refinement step),
+//!    the cold solve first skips the Francis sweeps of step 3: inverse iteration on the
+//!    Hessenberg form at the characteristic polynomial's eigenvalues gives the eigenvectors
+//!    directly (module `invit`; 12.7k -> 7.9k instructions for the basis on the IMM design).
+//!    That basis is on trial: its `X` must pass the first eigenbasis Newton step's accuracy
+//!    test (step 7) and every acceptance check (step 8), or the solve starts over with the
+//!    Schur form. It passes on every random and IMM problem of the tests.
 //! 6. `X = X2 X1^-1` by LU with partial pivoting (rcond of `X1` reported), symmetrised.
 //! 7. Up to `max_refinement_steps` guarded Newton-Kleinman steps (kept only if the residual
 //!    falls); once a correction is below `sqrt(eps) ||X||`, the next step reuses the previous
@@ -46,7 +52,10 @@
 //!    `max Re eig(A - S X) < 0` (the same QR algorithm, eigenvalues only, on exact `N x N`
 //!    arrays, `schur::eigenvalues`); optionally `X > 0`. Anything else is a named
 //!    [`RiccatiError`]. `min_eig_x` comes from a symmetric tridiagonal QL iteration (accurate to
-//!    about `10 N eps ||X||_2`, see `symeig`).
+//!    about `10 N eps ||X||_2`, see `symeig`); at `N <= 4`, first from a certified
+//!    Rayleigh-quotient step started at `X^-1 1` (within `40 N eps ||X||_F`; it passes where the
+//!    smallest eigenvalue stands out, as on the IMM design: the acceptance 2.5k -> 1.3k
+//!    instructions).
 //!
 //! [`refine_care`] (warm start) replaces steps 2-6 by a given `X0` (for instance the previous
 //! control tick's solution): it checks that `A - S X0` is Hurwitz, runs Newton-Kleinman, applies
@@ -110,6 +119,7 @@ mod eigvec;
 mod error;
 mod hamiltonian;
 pub mod hinted;
+mod invit;
 mod newton;
 mod options;
 mod rho;
@@ -232,10 +242,20 @@ pub fn solve_care<T: Real, const N: usize>(
 ) -> Result<Solution<T, N>, RiccatiError> {
     let (s, q) = validate(a, s, q, opts)?;
     let bal = hamiltonian::balance(a, &s, &q);
-    let mut basis = None;
-    let e = eigen_solution(&bal, None, Some(&mut basis), opts)?;
     let steps = opts.max_refinement_steps;
-    finish(&q, &bal, e.xb, steps, e.rcond, Some((e.eig, basis.as_ref())), false, opts)
+    // In f64 the basis from inverse iteration comes first (module `invit`); its `X` must pass
+    // the eigenbasis Newton step and every check, or the solve starts over with the Schur form.
+    let trial = steps > 0 && invit::applies::<T, N>();
+    let mut basis = None;
+    let e = eigen_solution(&bal, None, Some(&mut basis), trial, opts)?;
+    let cold = |e: &EigenSolution<T, N>, basis| ColdSolve { eig: e.eig, basis, trial: e.trial };
+    let first = finish(&q, &bal, e.xb, steps, e.rcond, Some(cold(&e, basis.as_ref())), false, opts);
+    if !(e.trial && first.is_err()) {
+        return first;
+    }
+    let mut basis = None;
+    let e = eigen_solution(&bal, None, Some(&mut basis), false, opts)?;
+    finish(&q, &bal, e.xb, steps, e.rcond, Some(cold(&e, basis.as_ref())), false, opts)
 }
 
 /// Where [`eigen_solution`] puts the eigenvector basis of a cold solve, if asked to (a
@@ -250,6 +270,9 @@ struct EigenSolution<T, const N: usize> {
     rcond: T,
     /// The stable eigenvalues.
     eig: [Complex<T>; N],
+    /// The basis came from inverse iteration (module `invit`), not from the Schur form: the
+    /// solve must start over with the Schur form if this `X` fails.
+    trial: bool,
 }
 
 /// Steps 3-6 of [`solve_care`] on balanced data: the balanced `X` of the stable invariant
@@ -257,24 +280,27 @@ struct EigenSolution<T, const N: usize> {
 /// eigenvalues, e.g. the previous tick's stable ones) gives the QR shifts `+-l` (see
 /// `schur::hqr`); without it, in double precision, the shifts come from the characteristic
 /// polynomial (module `charpoly`). `basis`, if given, receives the eigenvector basis of the
-/// closed loop for the first refinement step (where `eigenbasis::applies`).
+/// closed loop for the first refinement step (where `eigenbasis::applies`). With `trial`,
+/// a cold solve first tries the basis from inverse iteration (module `invit`), marked so in
+/// the result, and takes the Schur form only if that fails.
 fn eigen_solution<T: Real, const N: usize>(
     bal: &Balanced<T, N>,
     previous: Option<&[Complex<T>; N]>,
     basis: BasisOut<'_, T, N>,
+    trial: bool,
     opts: &Options<T>,
 ) -> Result<EigenSolution<T, N>, RiccatiError> {
     check_dim::<N>()?;
     // The Schur form works on exactly `2N x 2N` arrays: one monomorphised size per `N`.
     match N {
-        1 => eigen_k::<T, N, 2>(bal, previous, basis, opts),
-        2 => eigen_k::<T, N, 4>(bal, previous, basis, opts),
-        3 => eigen_k::<T, N, 6>(bal, previous, basis, opts),
-        4 => eigen_k::<T, N, 8>(bal, previous, basis, opts),
-        5 => eigen_k::<T, N, 10>(bal, previous, basis, opts),
-        6 => eigen_k::<T, N, 12>(bal, previous, basis, opts),
-        7 => eigen_k::<T, N, 14>(bal, previous, basis, opts),
-        _ => eigen_k::<T, N, 16>(bal, previous, basis, opts),
+        1 => eigen_k::<T, N, 2>(bal, previous, basis, trial, opts),
+        2 => eigen_k::<T, N, 4>(bal, previous, basis, trial, opts),
+        3 => eigen_k::<T, N, 6>(bal, previous, basis, trial, opts),
+        4 => eigen_k::<T, N, 8>(bal, previous, basis, trial, opts),
+        5 => eigen_k::<T, N, 10>(bal, previous, basis, trial, opts),
+        6 => eigen_k::<T, N, 12>(bal, previous, basis, trial, opts),
+        7 => eigen_k::<T, N, 14>(bal, previous, basis, trial, opts),
+        _ => eigen_k::<T, N, 16>(bal, previous, basis, trial, opts),
     }
 }
 
@@ -282,7 +308,8 @@ fn eigen_solution<T: Real, const N: usize>(
 fn eigen_k<T: Real, const N: usize, const K: usize>(
     bal: &Balanced<T, N>,
     previous: Option<&[Complex<T>; N]>,
-    basis_out: BasisOut<'_, T, N>,
+    mut basis_out: BasisOut<'_, T, N>,
+    trial: bool,
     opts: &Options<T>,
 ) -> Result<EigenSolution<T, N>, RiccatiError> {
     if K != 2 * N {
@@ -311,9 +338,34 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
             shifts.push_pair(l.re, l.im);
         }
     }
+    // The f64 cold solve first tries inverse iteration at the polynomial's eigenvalues (module
+    // `invit`), which leaves `h` and `z` as they are for the Schur form if it fails.
+    let tried = match (&cold_shifts, trial) {
+        // (`applies` again: a compile-time constant, so that single precision links none of it.)
+        (Some(e), true) if invit::applies::<T, N>() => {
+            invit::stable_basis::<T, N, K>(&h, &z, e, hnorm, opts.imag_axis_tol)
+        }
+        _ => None,
+    };
+    if let Some(basis) = tried {
+        if let Ok(e) = from_basis(basis, basis_out.as_deref_mut(), true) {
+            return Ok(e);
+        }
+    }
     let eig = schur::hqr(&mut h, &mut z, true, true, opts.max_schur_iterations, &mut shifts)
         .map_err(|_| RiccatiError::SchurNotConverged)?;
     let basis = eigvec::stable_basis::<T, N, K>(&h, &z, &eig, hnorm, opts.imag_axis_tol)?;
+    from_basis(basis, basis_out, false)
+}
+
+/// Step 6 of [`solve_care`] for a stable basis: `X = X2 X1^-1` (balanced), the rcond of `X1`,
+/// and the eigenvector basis into `basis_out` (where `eigenbasis::applies`).
+fn from_basis<T: Real, const N: usize>(
+    basis: eigvec::StableBasis<T, N>,
+    basis_out: BasisOut<'_, T, N>,
+    trial: bool,
+) -> Result<EigenSolution<T, N>, RiccatiError> {
+    let zero = T::zero();
     // X X1 = X2  <=>  X1^T X^T = X2^T.
     let inv_t = newton::inverse(&basis.x1.transpose()).ok_or(RiccatiError::SingularX1)?;
     let n1 = basis.x1.column_iter().fold(zero, |m, c| {
@@ -330,7 +382,6 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
         return Err(RiccatiError::SingularX1);
     }
     let xt = inv_t * basis.x2.transpose();
-    let basis_eig = basis.eig;
     let xb = sym(&xt.transpose());
     if !all_finite(&xb) {
         return Err(RiccatiError::NonFinite);
@@ -339,7 +390,7 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
         *out =
             Some(eigenbasis::EigenBasis::new(basis.x1, inv_t.transpose(), basis.lam, &basis.eig));
     }
-    Ok(EigenSolution { xb, rcond, eig: basis_eig })
+    Ok(EigenSolution { xb, rcond, eig: basis.eig, trial })
 }
 
 /// Refines a warm-start `x0` (e.g. the previous control tick's solution) by Newton-Kleinman.
@@ -379,10 +430,16 @@ pub fn refine_care<T: Real, const N: usize>(
     solve_care(a, &s_sym, &q_sym, opts)
 }
 
-/// What a cold solve hands [`finish`]: the Hamiltonian's stable eigenvalues (the closed
-/// loop's) and, where `eigenbasis::applies`, the eigenvector basis for the first step.
-type ColdSolve<'a, T, const N: usize> =
-    Option<([Complex<T>; N], Option<&'a eigenbasis::EigenBasis<T, N>>)>;
+/// What a cold solve hands [`finish`].
+struct ColdSolve<'a, T, const N: usize> {
+    /// The Hamiltonian's stable eigenvalues (the closed loop's).
+    eig: [Complex<T>; N],
+    /// Where `eigenbasis::applies`, the eigenvector basis for the first step.
+    basis: Option<&'a eigenbasis::EigenBasis<T, N>>,
+    /// The basis is inverse iteration's, on trial (module `invit`): unless its first Newton
+    /// step is accurate, [`finish`] fails rather than refining further.
+    trial: bool,
+}
 
 /// Newton refinement in balanced coordinates, unbalancing, and the acceptance checks.
 #[allow(clippy::too_many_arguments)]
@@ -392,7 +449,7 @@ fn finish<T: Real, const N: usize>(
     mut xb: SMatrix<T, N, N>,
     steps: u8,
     rcond: T,
-    cold: ColdSolve<'_, T, N>,
+    cold: Option<ColdSolve<'_, T, N>>,
     certify: bool,
     opts: &Options<T>,
 ) -> Result<Solution<T, N>, RiccatiError> {
@@ -404,7 +461,8 @@ fn finish<T: Real, const N: usize>(
     // Lyapunov certificate; otherwise the eigenbasis solve gives it.
     let (mut kept, mut done) = (0, false);
     // (`applies` again: a compile-time constant, so that single precision links none of it.)
-    let eb = cold.and_then(|(_, eb)| eb).filter(|_| steps > 0 && eigenbasis::applies::<T>());
+    let eb =
+        cold.as_ref().and_then(|c| c.basis).filter(|_| steps > 0 && eigenbasis::applies::<T>());
     if let Some(eb) = eb {
         let ac0 = bal.a - bal.s * xb;
         let (a, s, qb) = (&bal.a, &bal.s, &bal.q);
@@ -413,6 +471,10 @@ fn finish<T: Real, const N: usize>(
         if done || kept == steps {
             done = true;
             cert = eigenbasis::certificate(eb, &ac0);
+        } else if kept == 0 && cold.as_ref().is_some_and(|c| c.trial) {
+            // The trial basis's X is not accurate enough: the caller takes the Schur form.
+            // (Any error does; this one is never returned from the solve.)
+            return Err(RiccatiError::ResidualTooLarge);
         }
     }
     if !done {
@@ -431,7 +493,7 @@ fn finish<T: Real, const N: usize>(
     }
     let ac = bal.a - bal.s * xb;
     let bound = cert.as_ref().and_then(|c| c.max_re_bound(&ac));
-    accept(q, bal, &xb, &res_b, kept, rcond, cold.map(|(e, _)| e), bound, &ac, None, opts)
+    accept(q, bal, &xb, &res_b, kept, rcond, cold.map(|c| c.eig), bound, &ac, None, opts)
 }
 
 /// Unbalancing and the acceptance checks (step 8) of a refined balanced `xb` with residual
@@ -491,7 +553,13 @@ fn accept<T: Real, const N: usize>(
             m
         }
         None => {
-            let m = symeig::min_eigenvalue(&x).map_err(|_| RiccatiError::SchurNotConverged)?;
+            // Without an approximate eigenvector (cold), first from `X^-1 1`.
+            let m = if v_min.is_some() {
+                symeig::min_eigenvalue(&x)
+            } else {
+                symeig::min_eigenvalue_cold(&x)
+            }
+            .map_err(|_| RiccatiError::SchurNotConverged)?;
             if let Some(v) = v_min {
                 // Aim the eigenvector at the minimum for the next call (an exact shift: one
                 // inverse-iteration step).

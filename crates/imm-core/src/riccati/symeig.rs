@@ -171,13 +171,23 @@ pub(crate) fn min_eigenvalue_near<T: Real, const N: usize>(
     x: &SMatrix<T, N, N>,
     v: &mut SVector<T, N>,
 ) -> Option<T> {
+    rayleigh_certified(x, v, RQI_STEPS)
+}
+
+/// [`min_eigenvalue_near`] with at most `steps` Rayleigh-quotient steps.
+#[cfg_attr(not(target_os = "none"), inline(always))]
+fn rayleigh_certified<T: Real, const N: usize>(
+    x: &SMatrix<T, N, N>,
+    v: &mut SVector<T, N>,
+    steps: usize,
+) -> Option<T> {
     let nf = T::of_f64(N as f64);
     let xnorm = frobenius(x);
     let delta = T::of_f64(32.0) * nf * T::EPSILON * xnorm;
     let two = T::one() + T::one();
     let chol_margin = two * nf * (nf + T::one()) * T::EPSILON;
     let (mut w, mut rho) = (*v, v.dot(&(x * *v)));
-    for _ in 0..RQI_STEPS {
+    for _ in 0..steps {
         w = inverse_step(x, rho, &w, xnorm * T::EPSILON)?;
         rho = w.dot(&(x * w));
         if !rho.finite() {
@@ -199,6 +209,41 @@ pub(crate) fn min_eigenvalue_near<T: Real, const N: usize>(
     }
     None
 }
+
+/// The smallest eigenvalue of the symmetric `x` without an approximate eigenvector (a cold
+/// solve's). One inverse-iteration step at 0 from the vector of ones, `v = X^-1 1`
+/// normalised, is dominated by the eigenvector of the eigenvalue nearest 0 (the smallest, for
+/// a positive definite `X`), the more so the smaller that eigenvalue is against the next.
+/// `v` starts one certified Rayleigh-quotient step of [`min_eigenvalue_near`], whose
+/// certificate bounds the result within `40 N eps ||X||_F`; if the certificate fails (close
+/// smallest eigenvalues, an indefinite `X`), [`min_eigenvalue`]. Cost at `N = 4`: the cold
+/// solve's acceptance 2.5k -> 1.3k instructions when the certificate passes (as on the IMM
+/// design, whose `X` is ill-conditioned: the step starts close to the eigenvector); when it
+/// fails, one inverse step and one Rayleigh step with its Cholesky test more than
+/// [`min_eigenvalue`] (as on most random problems' `X`: of 400 random `N = 4` solutions, 97
+/// were certified even with two Rayleigh steps; a probe, not a test). Above
+/// [`COLD_START_MAX_N`], [`min_eigenvalue`] directly.
+pub(crate) fn min_eigenvalue_cold<T: Real, const N: usize>(
+    x: &SMatrix<T, N, N>,
+) -> Result<T, NoConvergence> {
+    if N > COLD_START_MAX_N {
+        return min_eigenvalue(x);
+    }
+    let tiny = frobenius(x) * T::EPSILON;
+    let ones = SVector::<T, N>::repeat(T::one());
+    if let Some(mut v) = inverse_step(x, T::zero(), &ones, tiny) {
+        if let Some(m) = rayleigh_certified(x, &mut v, 1) {
+            return Ok(m);
+        }
+    }
+    min_eigenvalue(x)
+}
+
+/// The largest `N` for which [`min_eigenvalue_cold`] tries the certified start: at `N = 8` a
+/// failed attempt costs 3.1k instructions on top of [`min_eigenvalue`]'s 7.8k (the `X` of
+/// `riccati/n8_f64`, callgrind), where random problems' `X` rarely has a smallest
+/// eigenvalue that stands out.
+pub(crate) const COLD_START_MAX_N: usize = 4;
 
 /// Eigenvalues (unordered, in `d`) of the symmetric tridiagonal matrix with diagonal `d` and
 /// sub-diagonal `e[..N-1]` (`e[N-1]` is ignored and destroyed): implicit QL with shifts.
@@ -327,6 +372,54 @@ mod tests {
         }
         // Every start near the right eigenvector is certified; arbitrary ones often are not.
         assert!(certified >= 400 && certified < total, "{certified} of {total}");
+    }
+
+    /// The cold start agrees with the QL iteration within the certificate's `40 N eps
+    /// ||X||_F` on random positive definite matrices `M M^T + c I` (`c = 1 .. 1e-7`) and on
+    /// indefinite ones (where it falls back); it is certified where the smallest eigenvalue
+    /// stands out (`c <= 1e-4` against `M M^T`'s, printed); and the vector of ones
+    /// orthogonal to the smallest eigenvector costs only the fallback.
+    #[test]
+    fn cold_start_is_certified_or_falls_back() {
+        let mut seed = 13u64;
+        let (mut separated, mut certified) = (0, 0);
+        for k in 0..400 {
+            let m = SMatrix::<f64, 4, 4>::from_fn(|_, _| lcg(&mut seed));
+            let c = 10f64.powi(-(k % 8));
+            let x = if k % 4 == 3 {
+                (m + m.transpose()) * 0.5
+            } else {
+                // The eigenvalue c on the unit vector w, the others at least 1 (U + I on
+                // the complement of w, U positive semidefinite).
+                let u =
+                    m.column(0) * m.column(0).transpose() + m.column(1) * m.column(1).transpose();
+                let w = m.column(2).normalize();
+                let p = SMatrix::<f64, 4, 4>::identity() - w * w.transpose();
+                p * (u + SMatrix::identity()) * p + w * w.transpose() * c
+            } * 10f64.powi(k % 7 - 3);
+            let want = min_eigenvalue(&x).ok().unwrap();
+            let got = min_eigenvalue_cold(&x).ok().unwrap();
+            let tol = 40.0 * 4.0 * f64::EPSILON * x.norm();
+            assert!((got - want).abs() <= tol, "{got} {want} {x}");
+            if k % 4 != 3 && c <= 1e-4 {
+                separated += 1;
+                let v = inverse_step(&x, 0.0, &SVector::repeat(1.0), x.norm() * f64::EPSILON);
+                certified +=
+                    usize::from(v.is_some_and(|mut v| rayleigh_certified(&x, &mut v, 1).is_some()));
+            }
+        }
+        std::println!("cold start certified on {certified} of {separated} separated minima");
+        assert!(certified * 10 >= separated * 9, "{certified} of {separated}");
+        // diag(1, 2, 3) rotated so that the eigenvector of 1 is orthogonal to (1, 1, 1).
+        let u = SMatrix::<f64, 3, 3>::from_columns(&[
+            SVector::<f64, 3>::new(1.0, -1.0, 0.0).normalize(),
+            SVector::<f64, 3>::new(1.0, 1.0, -2.0).normalize(),
+            SVector::<f64, 3>::new(1.0, 1.0, 1.0).normalize(),
+        ]);
+        let d = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::from([1.0, 2.0, 3.0]));
+        let x = u * d * u.transpose();
+        let x = (x + x.transpose()) * 0.5;
+        assert!((min_eigenvalue_cold(&x).ok().unwrap() - 1.0).abs() <= 1e-14);
     }
 
     #[test]

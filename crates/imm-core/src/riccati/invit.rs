@@ -1,0 +1,643 @@
+//! The stable basis of a cold `f64` solve without the Schur form: inverse iteration on the
+//! Hessenberg form at the characteristic polynomial's eigenvalues.
+//!
+//! A cold solve in double precision has the Hamiltonian's Hessenberg form `h = Z^T H Z` and
+//! its stable eigenvalues from the characteristic polynomial (module `charpoly`). The Francis
+//! sweeps that turn `h` into a Schur form, and the back-substitution on that form, only serve
+//! to find the stable eigenvectors. With the eigenvalues known, inverse iteration on `h` finds
+//! them directly, at `O(K^2)` per eigenvalue instead of `O(K^3)` per sweep.
+//!
+//! Algorithm, for each stable eigenvalue `s` from the polynomial (a complex pair by its member
+//! with `Im s > 0`, in complex arithmetic; a real one in real arithmetic):
+//! 1. `h - s I = P L U` by Gaussian elimination with partial pivoting (a Hessenberg matrix
+//!    needs one row exchange and one multiplier per column), pivots below `eps ||H||_1`
+//!    replaced by it, as LAPACK `xLAEIN` does;
+//! 2. inverse iteration: `U y1 = e` (`e` all ones, `xLAEIN`'s start), and unless `y1` has
+//!    grown enough for its residual to be small (`one_step_enough`), `P L U y2 = y1 /
+//!    ||y1||`; each step damps the other eigenvectors' components by about `|s - l| /
+//!    |s - l'|` (`l` the eigenvalue nearest `s`, `l'` the next);
+//! 3. the Rayleigh quotient `l = y^H h y / y^H y` replaces `s` (so the eigenvalue has the
+//!    vector's accuracy, not the polynomial root's), and the pair `(l, y)` is accepted only if
+//!    its residual `||h y - l y|| <= RESIDUAL_TOL ||H||_1 ||y||` and `Re l < -axis`;
+//! 4. `v = Z y`, stored as in `eigvec`: `Re v` and, for a pair, `Im v`, unit columns, with
+//!    the block-diagonal `L` of `H [X1; X2] = [X1; X2] L`.
+//!
+//! The eigenvectors so found are those of `H` up to the residual of step 3 (a backward error of
+//! that size), as the Schur form's are up to its rounding. What inverse iteration cannot see
+//! is a subspace that eigenvectors do not span well (close or defective stable eigenvalues):
+//! there the computed vectors lean together and `X1` is ill-conditioned, just as with the
+//! Schur form's back-substitution. Either way, the caller takes this basis only on trial:
+//! `X = X2 X1^-1` must pass the refinement's accuracy test (its first Newton correction at most
+//! `sqrt(eps) ||X||`, module `eigenbasis`) and every acceptance check of the solve, or the
+//! solve starts over with the Schur form. So the result is never less checked than the Schur
+//! form's; it is only cheaper when it passes. Measured on the IMM design (callgrind,
+//! `scripts/profile_riccati.sh`): the basis costs 7.9k instructions instead of 12.7k (three
+//! Francis sweeps and the back-substitution), and the cold solve 36.1k -> 29.2k with the
+//! other changes of that round (`riccati/n4_f64` 3.66-3.72 -> 3.27-3.29 us, same day).
+//!
+//! Cost model: per eigenpair `O(K^2)` operations, but in one chain of dependent steps (a
+//! division per column, then the back-substitution), so the instructions per cycle are low;
+//! at `N = 8` the trial saves instructions (209k -> 198k per solve) but not time (18.4 ->
+//! 19.7 us), hence [`TRIAL_MAX_N`].
+//!
+//! For `f64` only (the drive's `f32` solves link none of it; see [`applies`]).
+
+use super::eigvec::{StableBasis, back_transform};
+use super::schur::Sq;
+use crate::scalar::{Real, c};
+use nalgebra::Complex;
+
+/// Whether cold solves of size `N` try this basis first: where they have the polynomial's
+/// eigenvalues and refine in the eigenvector basis (double precision only), up to
+/// [`TRIAL_MAX_N`].
+pub(crate) fn applies<T: Real, const N: usize>() -> bool {
+    N <= TRIAL_MAX_N && super::charpoly::applies::<T>() && super::eigenbasis::applies::<T>()
+}
+
+/// The largest `N` whose cold solves try inverse iteration first. Its instruction count is
+/// lower at every size (`N = 8`: 198k against 209k per solve, callgrind), but each eigenpair
+/// is one long chain of dependent divisions and back-substitution steps, which runs at a
+/// fraction of the Francis sweeps' instructions per cycle: same-day medians `riccati/n4_f64`
+/// 3.66 -> 3.37 us, but `riccati/n8_f64` 18.4 -> 19.7 us.
+pub(crate) const TRIAL_MAX_N: usize = 4;
+
+/// The largest accepted eigenpair residual `||h y - l y|| / (||H||_1 ||y||)`: `sqrt(eps)`.
+/// An eigenvector with this residual gives an `X` whose first Newton correction is still
+/// about within the `sqrt(eps) ||X||` the eigenbasis step accepts (for a well-separated
+/// spectrum); a larger residual means that inverse iteration did not converge (a shift too far
+/// from its eigenvalue, or close eigenvalues), and the Schur form is cheaper than more steps.
+const RESIDUAL_TOL: f64 = 1.5e-8;
+
+/// The stable basis from the Hessenberg form `h` (`K = 2N`), its transformation `z` (stored
+/// transposed, as `schur::hessenberg` leaves it), the stable eigenvalues `shifts` (complex
+/// pairs as consecutive entries, `Im > 0` first, as `charpoly::stable_eigenvalues` returns
+/// them) and `hnorm = ||H||_1`; `None` when any eigenpair fails the checks of the module
+/// documentation (the caller then takes the Schur form).
+pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
+    h: &Sq<T, K>,
+    z: &Sq<T, K>,
+    shifts: &[Complex<T>; N],
+    hnorm: T,
+    imag_tol: T,
+) -> Option<StableBasis<T, N>> {
+    if K != 2 * N {
+        return None;
+    }
+    let zero = T::zero();
+    let axis = imag_tol * hnorm;
+    let tol = c::<T>(RESIDUAL_TOL) * hnorm;
+    let tiny = {
+        let v = T::EPSILON * hnorm;
+        if v > T::MIN_POSITIVE { v } else { T::MIN_POSITIVE }
+    };
+    let mut out = StableBasis::zeros();
+    let mut col = 0;
+    while col < N {
+        let s = shifts[col];
+        let pair = s.im > zero;
+        if pair && !(col + 1 < N && shifts[col + 1].im == -s.im && shifts[col + 1].re == s.re) {
+            return None;
+        }
+        let ((yre, yim), l) = if pair {
+            let (y, l) = eigenpair::<[Complex<T>; K], T, K>(h, s, tiny, tol)?;
+            (y.parts(), l)
+        } else {
+            let (y, l) = eigenpair::<[T; K], T, K>(h, s.re, tiny, tol)?;
+            (y.parts(), l)
+        };
+        if !(l.re < -axis) || (pair && !(l.im > zero)) {
+            return None;
+        }
+        let (vre, vim) = back_transform(z, &yre, &yim, K);
+        out.put(col, &vre, &vim, l, pair).ok()?;
+        col += if pair { 2 } else { 1 };
+    }
+    Some(out)
+}
+
+/// `sum_{j >= from} a_j b_j`.
+#[inline(always)]
+fn dot<T: Real, const K: usize>(a: &[T; K], b: &[T; K], from: usize) -> T {
+    a[from..].iter().zip(b[from..].iter()).fold(T::zero(), |acc, (&x, &y)| acc + x * y)
+}
+
+/// A length-`K` vector of inverse iteration's arithmetic: real (`[T; K]`) for a real shift,
+/// complex (`[Complex<T>; K]`) for a complex one. The `_from` operations work on the entries `from..K`, the part of a
+/// Hessenberg or triangular row that is not zero.
+trait Vector<T: Real, const K: usize>: Copy {
+    /// The scalar: `T` or `Complex<T>`.
+    type S: Copy + core::ops::Sub<Output = Self::S> + core::ops::Mul<Output = Self::S>;
+    fn of_real(v: &[T; K]) -> Self;
+    fn get(&self, j: usize) -> Self::S;
+    fn set(&mut self, j: usize, v: Self::S);
+    /// Exchanges the entries `from..` of `a` and `b`.
+    fn swap_from(a: &mut Self, b: &mut Self, from: usize);
+    /// `self_j -= m other_j` for `j >= from`.
+    fn sub_scaled_from(&mut self, m: Self::S, other: &Self, from: usize);
+    /// `sum_{j >= from} self_j y_j`.
+    fn dot_from(&self, y: &Self, from: usize) -> Self::S;
+    /// `sum_{j >= from} h_j y_j` for a real row `h`.
+    fn real_dot_from(h: &[T; K], y: &Self, from: usize) -> Self::S;
+    /// `y^H w` and `y^H y`.
+    fn inner(y: &Self, w: &Self) -> (Self::S, T);
+    /// `||w - l y||^2`.
+    fn residual(w: &Self, l: Self::S, y: &Self) -> T;
+    /// `|re| + |im|` of an entry, the pivot size of LAPACK's complex routines.
+    fn abs1(v: Self::S) -> T;
+    fn recip(v: Self::S) -> Self::S;
+    fn of(v: T) -> Self::S;
+    /// Multiplies every entry by `k`.
+    fn scale(&mut self, k: T);
+    /// `max_j abs1(self_j)`.
+    fn max_abs1(&self) -> T;
+    fn finite(v: Self::S) -> bool;
+    /// The real and imaginary parts.
+    fn parts(&self) -> ([T; K], [T; K]);
+    fn to_complex(v: Self::S) -> Complex<T>;
+}
+
+impl<T: Real, const K: usize> Vector<T, K> for [T; K] {
+    type S = T;
+    fn of_real(v: &[T; K]) -> Self {
+        *v
+    }
+    #[inline(always)]
+    fn get(&self, j: usize) -> T {
+        self[j]
+    }
+    #[inline(always)]
+    fn set(&mut self, j: usize, v: T) {
+        self[j] = v;
+    }
+    #[inline(always)]
+    fn swap_from(a: &mut Self, b: &mut Self, from: usize) {
+        a[from..].swap_with_slice(&mut b[from..]);
+    }
+    #[inline(always)]
+    fn sub_scaled_from(&mut self, m: T, other: &Self, from: usize) {
+        for (a, &b) in self[from..].iter_mut().zip(other[from..].iter()) {
+            *a -= m * b;
+        }
+    }
+    #[inline(always)]
+    fn dot_from(&self, y: &Self, from: usize) -> T {
+        dot(self, y, from)
+    }
+    #[inline(always)]
+    fn real_dot_from(h: &[T; K], y: &Self, from: usize) -> T {
+        dot(h, y, from)
+    }
+    fn inner(y: &Self, w: &Self) -> (T, T) {
+        (dot(y, w, 0), dot(y, y, 0))
+    }
+    fn residual(w: &Self, l: T, y: &Self) -> T {
+        w.iter().zip(y.iter()).fold(T::zero(), |acc, (&a, &b)| {
+            let r = a - l * b;
+            acc + r * r
+        })
+    }
+    #[inline(always)]
+    fn abs1(v: T) -> T {
+        v.abs()
+    }
+    #[inline(always)]
+    fn recip(v: T) -> T {
+        T::one() / v
+    }
+    #[inline(always)]
+    fn of(v: T) -> T {
+        v
+    }
+    fn scale(&mut self, k: T) {
+        for v in self.iter_mut() {
+            *v *= k;
+        }
+    }
+    fn max_abs1(&self) -> T {
+        self.iter().fold(T::zero(), |m, v| if v.abs() > m { v.abs() } else { m })
+    }
+    #[inline(always)]
+    fn finite(v: T) -> bool {
+        v.finite()
+    }
+    fn parts(&self) -> ([T; K], [T; K]) {
+        (*self, [T::zero(); K])
+    }
+    fn to_complex(v: T) -> Complex<T> {
+        Complex::new(v, T::zero())
+    }
+}
+
+impl<T: Real, const K: usize> Vector<T, K> for [Complex<T>; K] {
+    type S = Complex<T>;
+    fn of_real(v: &[T; K]) -> Self {
+        v.map(|x| Complex::new(x, T::zero()))
+    }
+    #[inline(always)]
+    fn get(&self, j: usize) -> Complex<T> {
+        self[j]
+    }
+    #[inline(always)]
+    fn set(&mut self, j: usize, v: Complex<T>) {
+        self[j] = v;
+    }
+    #[inline(always)]
+    fn swap_from(a: &mut Self, b: &mut Self, from: usize) {
+        a[from..].swap_with_slice(&mut b[from..]);
+    }
+    #[inline(always)]
+    fn sub_scaled_from(&mut self, m: Complex<T>, o: &Self, from: usize) {
+        for (a, &b) in self[from..].iter_mut().zip(o[from..].iter()) {
+            *a -= m * b;
+        }
+    }
+    #[inline(always)]
+    fn dot_from(&self, y: &Self, from: usize) -> Complex<T> {
+        let zero = Complex::new(T::zero(), T::zero());
+        self[from..].iter().zip(y[from..].iter()).fold(zero, |acc, (&a, &b)| acc + a * b)
+    }
+    #[inline(always)]
+    fn real_dot_from(h: &[T; K], y: &Self, from: usize) -> Complex<T> {
+        let zero = Complex::new(T::zero(), T::zero());
+        h[from..].iter().zip(y[from..].iter()).fold(zero, |acc, (&a, &b)| acc + b.scale(a))
+    }
+    fn inner(y: &Self, w: &Self) -> (Complex<T>, T) {
+        let zero = Complex::new(T::zero(), T::zero());
+        let num = y.iter().zip(w.iter()).fold(zero, |acc, (&a, &b)| acc + a.conj() * b);
+        (num, y.iter().fold(T::zero(), |acc, v| acc + v.norm_sqr()))
+    }
+    fn residual(w: &Self, l: Complex<T>, y: &Self) -> T {
+        w.iter().zip(y.iter()).fold(T::zero(), |acc, (&a, &b)| acc + (a - l * b).norm_sqr())
+    }
+    #[inline(always)]
+    fn abs1(v: Complex<T>) -> T {
+        v.re.abs() + v.im.abs()
+    }
+    #[inline(always)]
+    fn recip(v: Complex<T>) -> Complex<T> {
+        // Scaled by the larger part (Smith's idea), so that no square overflows.
+        let m = if v.re.abs() > v.im.abs() { v.re.abs() } else { v.im.abs() };
+        let (a, b) = (v.re / m, v.im / m);
+        let d = m * (a * a + b * b);
+        Complex::new(a / d, -b / d)
+    }
+    #[inline(always)]
+    fn of(v: T) -> Complex<T> {
+        Complex::new(v, T::zero())
+    }
+    fn scale(&mut self, k: T) {
+        for v in self.iter_mut() {
+            *v = v.scale(k);
+        }
+    }
+    fn max_abs1(&self) -> T {
+        self.iter().fold(T::zero(), |m, v| {
+            let a = v.re.abs() + v.im.abs();
+            if a > m { a } else { m }
+        })
+    }
+    #[inline(always)]
+    fn finite(v: Complex<T>) -> bool {
+        v.re.finite() && v.im.finite()
+    }
+    fn parts(&self) -> ([T; K], [T; K]) {
+        (self.map(|v| v.re), self.map(|v| v.im))
+    }
+    fn to_complex(v: Complex<T>) -> Complex<T> {
+        v
+    }
+}
+
+/// The growth `||y1||_inf / ||e||_inf` after the first inverse-iteration step above which the
+/// second is skipped: `1 / (K eps)`-level growth means that `s` is within about `K eps ||H||`
+/// of an eigenvalue relative to the others, so one step has already damped the other
+/// components to that level (LAPACK `xLAEIN`'s test, with its `0.1 / sqrt(K)` made explicit as
+/// `1 / RESIDUAL_TOL`: the residual of `y1` is at most `||H||_1 / growth`).
+fn one_step_enough<T: Real>(growth: T, tiny: T) -> bool {
+    growth * tiny >= c::<T>(1.0 / RESIDUAL_TOL) * T::EPSILON
+}
+
+/// Steps 1-3 of the module documentation for one shift `s`: the eigenvector `y` of the upper
+/// Hessenberg `h` (in `h`'s coordinates, largest entry 1) and its Rayleigh quotient; `None` if
+/// the residual exceeds `tol` (absolute, against `||y||`) or anything is not finite.
+fn eigenpair<V: Vector<T, K>, T: Real, const K: usize>(
+    h: &Sq<T, K>,
+    s: V::S,
+    tiny: T,
+    tol: T,
+) -> Option<(V, Complex<T>)> {
+    // u = h - s I, by rows (zero left of the subdiagonal).
+    let mut u: [V; K] = core::array::from_fn(|i| V::of_real(&h[i]));
+    for (i, r) in u.iter_mut().enumerate() {
+        r.set(i, r.get(i) - s);
+    }
+    // P L U: row k+1 exchanged with row k (their entries from column k) when its entry in
+    // column k is larger.
+    let mut swapped = [false; K];
+    let mut mult = [V::of(T::zero()); K];
+    let mut inv_diag = [V::of(T::zero()); K];
+    for k in 0..K {
+        if k + 1 < K && V::abs1(u[k + 1].get(k)) > V::abs1(u[k].get(k)) {
+            let (top, bottom) = u.split_at_mut(k + 1);
+            V::swap_from(&mut top[k], &mut bottom[0], k);
+            swapped[k] = true;
+        }
+        let mut d = u[k].get(k);
+        if !(V::abs1(d) >= tiny) {
+            d = V::of(tiny);
+        }
+        inv_diag[k] = V::recip(d);
+        if k + 1 < K {
+            let m = u[k + 1].get(k) * inv_diag[k];
+            mult[k] = m;
+            let (top, bottom) = u.split_at_mut(k + 1);
+            bottom[0].sub_scaled_from(m, &top[k], k + 1);
+        }
+    }
+    // Step 2: U y1 = e, then, unless y1 has grown enough, P L U y2 = y1 / ||y1||_inf.
+    let mut y = V::of_real(&[T::one(); K]);
+    for step in 0..2 {
+        if step == 1 {
+            for k in 0..K - 1 {
+                let (mut a, mut b) = (y.get(k), y.get(k + 1));
+                if swapped[k] {
+                    (a, b) = (b, a);
+                }
+                y.set(k, a);
+                y.set(k + 1, b - mult[k] * a);
+            }
+        }
+        for i in (0..K).rev() {
+            let acc = y.get(i) - u[i].dot_from(&y, i + 1);
+            y.set(i, acc * inv_diag[i]);
+        }
+        let m = y.max_abs1();
+        if !(m.finite() && m > T::zero()) {
+            return None;
+        }
+        y.scale(T::one() / m);
+        if step == 0 && one_step_enough(m, tiny) {
+            break;
+        }
+    }
+    // Step 3: the Rayleigh quotient and the residual, with w = h y.
+    let mut w = y;
+    for (i, hr) in h.iter().enumerate() {
+        w.set(i, V::real_dot_from(hr, &y, if i == 0 { 0 } else { i - 1 }));
+    }
+    let (num, den) = V::inner(&y, &w);
+    let l = num * V::of(T::one() / den);
+    if !(V::finite(l) && V::residual(&w, l, &y) <= tol * tol * den) {
+        return None;
+    }
+    Some((y, V::to_complex(l)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::hamiltonian::Balanced;
+    use super::super::{
+        ColdSolve, RiccatiError, charpoly, finish, from_basis, schur, solve_care, sym,
+    };
+    use super::super::{Options, eigen_solution, hamiltonian, hinf_quadratic, lqr_quadratic};
+    use super::*;
+    use crate::plant::{ImmParams, ImmServo};
+    use crate::scalar::frobenius;
+    use crate::scaling::StateScaling;
+    use nalgebra::{SMatrix, SVector};
+    extern crate std;
+
+    fn rnd_matrix<const R: usize, const C: usize>(seed: &mut u64) -> SMatrix<f64, R, C> {
+        SMatrix::from_fn(|_, _| {
+            *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        })
+    }
+
+    /// The eigenvector solutions with and without the inverse-iteration trial: whether the
+    /// trial basis was taken, the relative difference of the two `X`, and the largest
+    /// difference of the eigenvalues (sorted by real, then imaginary part) relative to the
+    /// largest eigenvalue; `None` if either solve fails.
+    fn compare<const N: usize>(
+        a: &SMatrix<f64, N, N>,
+        s: &SMatrix<f64, N, N>,
+        q: &SMatrix<f64, N, N>,
+    ) -> Option<(bool, f64, f64)> {
+        let bal: Balanced<f64, N> = hamiltonian::balance(a, &sym(s), &sym(q));
+        let opts = Options::default();
+        let schur = eigen_solution(&bal, None, None, false, &opts).ok()?;
+        let trial = eigen_solution(&bal, None, None, true, &opts).ok()?;
+        assert!(!schur.trial);
+        let dx = frobenius(&(trial.xb - schur.xb)) / frobenius(&schur.xb);
+        let sorted = |e: &[nalgebra::Complex<f64>; N]| {
+            let mut v = *e;
+            v.sort_by(|x, y| x.re.total_cmp(&y.re).then(x.im.total_cmp(&y.im)));
+            v
+        };
+        let (et, es) = (sorted(&trial.eig), sorted(&schur.eig));
+        let big = es.iter().map(|y| y.norm_sqr().sqrt()).fold(0.0f64, f64::max);
+        let de = et
+            .iter()
+            .zip(es.iter())
+            .map(|(x, y)| (x - y).norm_sqr().sqrt() / big)
+            .fold(0.0f64, f64::max);
+        Some((trial.trial, dx, de))
+    }
+
+    /// The IMM design (scaled states, eq. (25) at rho = 15, three operating points): the trial
+    /// basis is taken, and it gives the Schur form's eigenvalues to rounding (against the
+    /// largest; the smallest differ by up to 1e-11 relative, where the Schur form's normwise
+    /// deflation rounds at `eps ||H||`) and its `X` to the eigenvector conditioning (before
+    /// refinement: both then refine to the same `X`, `tests/riccati_fixtures.rs`).
+    #[test]
+    fn imm_design_takes_the_inverse_iteration_basis() {
+        let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+        let scaling = StateScaling::<f64, 4>::imm_default();
+        let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+        for x in [[51.87, 3.097e6, 0.05, 0.1], [10.0, 1.0e6, 0.01, 0.02], [80.0, 8.0e6, 0.1, 0.0]] {
+            let lin = scaling.scale_linearization(&plant.jacobian(&SVector::from(x)));
+            let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+            let (taken, dx, de) = compare(&lin.a, &s, &q).unwrap();
+            std::println!("IMM at {x:?}: X differs by {dx:.1e}, eigenvalues by {de:.1e}");
+            assert!(taken && dx <= 1e-10 && de <= 1e-13, "{taken} {dx:e} {de:e}");
+        }
+    }
+
+    /// Random LQR and H-infinity problems of size `N`: where the trial basis is taken, its `X`
+    /// agrees with the Schur form's to `1e-6` (the eigenvector conditioning); the solve ends
+    /// with the trial basis on most problems (printed); and `solve_care`, whichever basis it
+    /// ends with, agrees with the Schur form's `X`.
+    fn random_problems<const N: usize>(seed0: u64, count: usize) -> (usize, usize) {
+        let mut seed = seed0;
+        let (mut taken, mut total) = (0, 0);
+        for k in 0..count {
+            let a = rnd_matrix::<N, N>(&mut seed) * 2.0;
+            let b = rnd_matrix::<N, 2>(&mut seed);
+            let s = if k % 2 == 0 {
+                lqr_quadratic(&b, &SMatrix::<f64, 2, 2>::identity()).unwrap()
+            } else {
+                let dist = rnd_matrix::<N, N>(&mut seed) * 0.1;
+                hinf_quadratic(&b, 2.0, 5.0, &dist).unwrap()
+            };
+            let q = SMatrix::<f64, N, N>::identity();
+            let Some((t, dx, _)) = compare(&a, &s, &q) else {
+                continue;
+            };
+            total += 1;
+            if t {
+                assert!(dx <= 1e-6, "N = {N}, problem {k}: X differs by {dx:e}");
+            }
+            if ends_with_trial(&a, &s, &q) == Some(true) {
+                taken += 1;
+            }
+            let bal = hamiltonian::balance(&a, &s, &q);
+            let schur = eigen_solution(&bal, None, None, false, &Options::default()).unwrap();
+            if let Ok(sol) = solve_care(&a, &s, &q, &Options::default()) {
+                let xs =
+                    SMatrix::<f64, N, N>::from_fn(|i, j| schur.xb[(i, j)] / (bal.d[i] * bal.d[j]));
+                let rel = frobenius(&(sol.x - xs)) / frobenius(&xs);
+                assert!(rel <= 1e-6, "N = {N}, problem {k}: solve vs Schur X {rel:e}");
+            }
+        }
+        std::println!("N = {N}: the solve ends with the trial basis on {taken} of {total}");
+        (taken, total)
+    }
+
+    #[test]
+    fn random_problems_agree_with_the_schur_basis() {
+        let counts = [
+            random_problems::<1>(1, 100),
+            random_problems::<2>(2, 100),
+            random_problems::<3>(3, 100),
+            random_problems::<4>(4, 100),
+        ];
+        for (taken, total) in counts {
+            assert!(total >= 90 && taken * 10 >= total * 9, "taken {taken} of {total}");
+        }
+        // Above `TRIAL_MAX_N` the cold solve takes the Schur form directly.
+        assert_eq!(random_problems::<5>(5, 20).0, 0);
+    }
+
+    /// Which basis a cold solve of `(a, s, q)` ends with: `Some(true)` inverse iteration's,
+    /// `Some(false)` the Schur form's (first, or after the trial basis failed), `None` if
+    /// the solve fails.
+    fn ends_with_trial<const N: usize>(
+        a: &SMatrix<f64, N, N>,
+        s: &SMatrix<f64, N, N>,
+        q: &SMatrix<f64, N, N>,
+    ) -> Option<bool> {
+        let opts = Options::default();
+        let bal = hamiltonian::balance(a, s, q);
+        let mut basis = None;
+        let e = eigen_solution(&bal, None, Some(&mut basis), true, &opts).ok()?;
+        let cold = ColdSolve { eig: e.eig, basis: basis.as_ref(), trial: e.trial };
+        let first =
+            finish(q, &bal, e.xb, opts.max_refinement_steps, e.rcond, Some(cold), false, &opts);
+        solve_care(a, s, q, &opts).ok()?;
+        Some(e.trial && first.is_ok())
+    }
+
+    /// A chain of close eigenvalues (`A` upper bidiagonal with diagonal `-1, -1 - d,
+    /// -1 - 2d`, nearly defective for small `d`, weakly controlled): inverse iteration's
+    /// vectors then mix within the cluster, but still span its invariant subspace, and every
+    /// solve ends with an accepted `X` (which basis it ends with is printed).
+    #[test]
+    fn near_defective_clusters_are_solved() {
+        for k in 1..12 {
+            let d = 10f64.powi(-k);
+            let a = SMatrix::<f64, 3, 3>::new(
+                -1.0,
+                1.0,
+                0.0, //
+                0.0,
+                -1.0 - d,
+                1.0, //
+                0.0,
+                0.0,
+                -1.0 - 2.0 * d,
+            );
+            let b = SMatrix::<f64, 3, 1>::new(0.0, 0.0, 1e-3);
+            let s = lqr_quadratic(&b, &SMatrix::<f64, 1, 1>::identity()).unwrap();
+            let q = SMatrix::<f64, 3, 3>::identity();
+            let trial = ends_with_trial(&a, &s, &q);
+            std::println!("d = {d:.0e}: ends with the trial basis: {trial:?}");
+            assert!(trial.is_some(), "d = {d:e}");
+        }
+    }
+
+    /// An inaccurate trial `X` (here the trial's own, off by `1e-6`) is refused by `finish`
+    /// (its first eigenbasis correction is above `sqrt(eps) ||X||`) instead of being refined
+    /// by the factorised steps, so that the solve starts over with the Schur form; the same
+    /// `X` from the Schur form would be refined and accepted.
+    #[test]
+    fn an_inaccurate_trial_is_refused() {
+        let mut seed = 9u64;
+        let a = rnd_matrix::<4, 4>(&mut seed);
+        let b = rnd_matrix::<4, 2>(&mut seed);
+        let s = lqr_quadratic(&b, &SMatrix::<f64, 2, 2>::identity()).unwrap();
+        let q = SMatrix::<f64, 4, 4>::identity();
+        let opts = Options::default();
+        let bal = hamiltonian::balance(&a, &s, &q);
+        let mut basis = None;
+        let e = eigen_solution(&bal, None, Some(&mut basis), true, &opts).unwrap();
+        assert!(e.trial);
+        let far = e.xb * (1.0 + 1e-6);
+        let steps = opts.max_refinement_steps;
+        let run = |trial: bool| {
+            let cold = ColdSolve { eig: e.eig, basis: basis.as_ref(), trial };
+            finish(&q, &bal, far, steps, e.rcond, Some(cold), false, &opts)
+        };
+        assert!(run(true).is_err());
+        let sol = run(false).unwrap();
+        let exact = solve_care(&a, &s, &q, &opts).unwrap();
+        assert!(frobenius(&(sol.x - exact.x)) <= 1e-13 * frobenius(&exact.x));
+    }
+
+    /// The same shift twice finds the same eigenvector twice: the basis's `X1` is singular,
+    /// which `from_basis` refuses (the Schur form then takes over).
+    #[test]
+    fn a_repeated_shift_gives_a_singular_basis() {
+        let mut seed = 21u64;
+        let a = rnd_matrix::<2, 2>(&mut seed) - SMatrix::<f64, 2, 2>::identity() * 2.0;
+        let s = SMatrix::<f64, 2, 2>::identity();
+        let q = SMatrix::<f64, 2, 2>::identity();
+        let bal = hamiltonian::balance(&a, &s, &q);
+        let mut h: Sq<f64, 4> = [[0.0; 4]; 4];
+        let mut z: Sq<f64, 4> = [[0.0; 4]; 4];
+        for (i, row) in z.iter_mut().enumerate() {
+            row[i] = 1.0;
+        }
+        let hnorm = hamiltonian::build(&bal, &mut h);
+        schur::hessenberg(&mut h, &mut z, true);
+        let shifts = charpoly::stable_eigenvalues::<f64, 2, 4>(&h, hnorm).unwrap();
+        assert!(shifts.iter().all(|l| l.im == 0.0), "{shifts:?}");
+        let good = stable_basis::<f64, 2, 4>(&h, &z, &shifts, hnorm, 1e-9).unwrap();
+        assert!(from_basis(good, None, true).is_ok());
+        let twice = [shifts[0], shifts[0]];
+        let bad = stable_basis::<f64, 2, 4>(&h, &z, &twice, hnorm, 1e-9).unwrap();
+        assert!(matches!(from_basis(bad, None, true), Err(RiccatiError::SingularX1)));
+        // A complex shift without its conjugate next to it is refused outright.
+        let lone = [Complex::new(shifts[0].re, 0.5), shifts[1]];
+        assert!(stable_basis::<f64, 2, 4>(&h, &z, &lone, hnorm, 1e-9).is_none());
+    }
+
+    /// A double stable eigenvalue (`A = -I`, `S = 0`; any basis of its eigenspace will do) and
+    /// a Jordan block (`A = [[-1, 1], [0, -1]]`): the solve returns the Lyapunov solution
+    /// (`X = Q / 2` for the first), whichever basis it ends with (printed).
+    #[test]
+    fn repeated_eigenvalues_are_solved() {
+        let q = SMatrix::<f64, 2, 2>::new(2.0, 0.5, 0.5, 1.0);
+        let s = SMatrix::<f64, 2, 2>::zeros();
+        for a in [
+            SMatrix::<f64, 2, 2>::new(-1.0, 0.0, 0.0, -1.0),
+            SMatrix::<f64, 2, 2>::new(-1.0, 1.0, 0.0, -1.0),
+        ] {
+            let bal = hamiltonian::balance(&a, &s, &q);
+            let e = eigen_solution(&bal, None, None, true, &Options::default()).unwrap();
+            let sol = solve_care(&a, &s, &q, &Options::default()).unwrap();
+            std::println!("A = {a}: trial basis {}, rcond(X1) {:.1e}", e.trial, e.rcond);
+            let res = a.transpose() * sol.x + sol.x * a + q;
+            assert!(frobenius(&res) <= 1e-14 * frobenius(&q), "{a}: {}", frobenius(&res));
+        }
+    }
+}
