@@ -6,8 +6,9 @@
 //! the square roots of the `N` roots of `q`. Shifts at them deflate a pair per Francis sweep
 //! (see `schur::hqr`'s hints): a cold Schur form of the scaled IMM design takes 3 sweeps
 //! instead of 14, random problems `N = 2..8` about a quarter of the plain sweeps (test
-//! `charpoly_shifts_save_sweeps`). The shifts cost about 5.2k instructions at `N = 4`, the
-//! sweeps they save about 20k (callgrind, `scripts/profile_riccati.sh`).
+//! `charpoly_shifts_save_sweeps`). The shifts cost about 2.9k instructions at `N = 4`, the
+//! sweeps they save about 20k (callgrind, `scripts/profile_riccati.sh`). At `N <= 4` the
+//! cold solve first uses them for inverse iteration instead (module `invit`).
 //!
 //! Algorithm:
 //! 1. La Budde's recurrence on the upper Hessenberg form `h`, about `K^3 / 6` multiply-adds:
@@ -15,7 +16,7 @@
 //! 2. `q` from the even coefficients of `p_K`; the odd ones are rounding errors.
 //! 3. The roots of `q` by Laguerre's method from 0 with forward deflation, smallest first
 //!    (the stable order), by real factors (a real root's linear factor, a complex pair's
-//!    quadratic). The last one or two roots come in closed form.
+//!    quadratic). The last three roots come in closed form (`cubic_roots`, `quadratic_roots`).
 //!    Then each root is polished by a Newton step on `q` itself.
 //! 4. `l = -sqrt(y)` for each root `y`.
 //!
@@ -114,7 +115,8 @@ fn csqrt<T: Real>(z: Complex<T>) -> Complex<T> {
 }
 
 /// Laguerre iterations per root at most. Near a simple root the method converges cubically
-/// (the IMM design's roots take 2 and 6); at a multiple root only linearly, and there the
+/// (the IMM design's smallest root takes 2; the other three then come in closed form, where
+/// Laguerre took 6 for the next one); at a multiple root only linearly, and there the
 /// iterate after this many steps is still a usable shift.
 const LAGUERRE_MAX_ITER: u32 = 40;
 
@@ -163,7 +165,7 @@ fn laguerre<T: Real>(a: &[T]) -> Option<Complex<T>> {
 /// The roots of the monic real polynomial `y^N + sum_{j<N} q_j y^j`, complex ones in
 /// conjugate pairs (`Im >= 0` first): Laguerre's method with forward deflation, smallest
 /// first (real factors `y - r`, or `y^2 - 2 Re(r) y + |r|^2` for a complex `r`, so that the
-/// deflated polynomial stays real), the last one or two in closed form, then each root
+/// deflated polynomial stays real), the last three in closed form, then each root
 /// polished by one Newton step on `q` itself (which removes the deflation's errors).
 fn real_roots<T: Real, const N: usize>(q: &[T; N]) -> Option<[Complex<T>; N]> {
     let zero = Complex::new(T::zero(), T::zero());
@@ -174,7 +176,7 @@ fn real_roots<T: Real, const N: usize>(q: &[T; N]) -> Option<[Complex<T>; N]> {
     let two = T::one() + T::one();
     // A root counts as real when its imaginary part is at the level of its computed error.
     let real_tol = T::EPSILON.sqrt();
-    while d > 2 {
+    while d > 3 {
         let r = laguerre(&a[..d])?;
         if r.im.abs() <= real_tol * r.re.abs() {
             // a / (y - r): b_{d-2} = a_{d-1} + r, b_{j-1} = a_j + r b_j.
@@ -206,23 +208,17 @@ fn real_roots<T: Real, const N: usize>(q: &[T; N]) -> Option<[Complex<T>; N]> {
             d -= 2;
         }
     }
-    if d == 1 {
-        out[k] = Complex::new(-a[0], T::zero());
-    } else if d == 2 {
-        // y^2 + a1 y + a0.
-        let (b, c0) = (a[1], a[0]);
-        let disc = b * b - two * two * c0;
-        if disc >= T::zero() {
-            // The larger root without cancellation, the smaller from the product.
-            let big = -(b + if b >= T::zero() { disc.sqrt() } else { -disc.sqrt() }) / two;
-            let small = if big != T::zero() { c0 / big } else { T::zero() };
-            out[k] = Complex::new(big, T::zero());
-            out[k + 1] = Complex::new(small, T::zero());
-        } else {
-            let im = (-disc).sqrt() / two;
-            out[k] = Complex::new(-b / two, im);
-            out[k + 1] = Complex::new(-b / two, -im);
+    match d {
+        1 => out[k] = Complex::new(-a[0], T::zero()),
+        2 => {
+            let [r0, r1] = quadratic_roots(a[1], a[0]);
+            (out[k], out[k + 1]) = (r0, r1);
         }
+        3 => {
+            let [r0, r1, r2] = cubic_roots(a[2], a[1], a[0]);
+            (out[k], out[k + 1], out[k + 2]) = (r0, r1, r2);
+        }
+        _ => {}
     }
     for y in out.iter_mut() {
         let (p, dp, _) = horner2(q, *y);
@@ -236,6 +232,78 @@ fn real_roots<T: Real, const N: usize>(q: &[T; N]) -> Option<[Complex<T>; N]> {
         }
     }
     Some(out)
+}
+
+/// The roots of `y^2 + b y + c0`: two real ones (the larger in modulus without cancellation,
+/// the smaller from the product) or a conjugate pair, `Im > 0` first.
+fn quadratic_roots<T: Real>(b: T, c0: T) -> [Complex<T>; 2] {
+    let two = T::one() + T::one();
+    let disc = b * b - two * two * c0;
+    if disc >= T::zero() {
+        let big = -(b + if b >= T::zero() { disc.sqrt() } else { -disc.sqrt() }) / two;
+        let small = if big != T::zero() { c0 / big } else { T::zero() };
+        [Complex::new(big, T::zero()), Complex::new(small, T::zero())]
+    } else {
+        let im = (-disc).sqrt() / two;
+        [Complex::new(-b / two, im), Complex::new(-b / two, -im)]
+    }
+}
+
+/// The roots of `y^3 + a2 y^2 + a1 y + a0` in closed form. With `y = t - a2 / 3`, the
+/// depressed `t^3 + p t + r` has one real root (Cardano, the cube root taken of the term
+/// without cancellation) when its discriminant is positive, else three (the trigonometric
+/// form, of which the largest in modulus is taken: the others lose to the shift's
+/// cancellation). The other two roots come from the quadratic factor `y^2 + b y + c0` of that
+/// real root `y`: by forward deflation (`b = a2 + y`, `c0 = a1 + y b`) when `y` is the smaller
+/// in modulus, else from `a0` and `a1` (`c0 = -a0 / y`, `b = (c0 - a1) / y`), so that neither
+/// subtracts the large root from the small ones. A complex pair comes as two consecutive
+/// entries, `Im > 0` first. Near a multiple root only accurate to about `eps^(1/2)` relative,
+/// which the caller's Newton polish on `q` improves as far as the polynomial allows (these
+/// are shifts: their accuracy costs sweeps or a fallback, never correctness). Replaces
+/// Laguerre's method for the last three roots: 6 iterations on the IMM design's cubic, whose
+/// three roots have nearly equal moduli.
+fn cubic_roots<T: Real>(a2: T, a1: T, a0: T) -> [Complex<T>; 3] {
+    let c = crate::scalar::c::<T>;
+    let third = c(1.0 / 3.0);
+    let shift = a2 * third;
+    let p3 = (a1 - a2 * shift) * third;
+    let half_r = ((c(2.0) * shift * shift - a1) * shift + a0) * c(0.5);
+    let disc = half_r * half_r + p3 * p3 * p3;
+    let y = if disc > T::zero() {
+        let sd = disc.sqrt();
+        let u = (-half_r - if half_r >= T::zero() { sd } else { -sd }).cbrt();
+        (if u != T::zero() { u - p3 / u } else { T::zero() }) - shift
+    } else {
+        // t_k = 2 m cos(phi - 2 pi k / 3), m = sqrt(-p / 3); the largest |t_k - shift|.
+        let m = (-p3).sqrt();
+        let arg = if m > T::zero() { -half_r / (m * m * m) } else { T::zero() };
+        let arg = if arg > T::one() {
+            T::one()
+        } else if arg < -T::one() {
+            -T::one()
+        } else {
+            arg
+        };
+        let phi = arg.acos() * third;
+        let step = c(2.0 * core::f64::consts::PI / 3.0);
+        let mut best = -shift + (m + m) * phi.cos();
+        for k in [1.0, 2.0] {
+            let v = (m + m) * (phi - step * c(k)).cos() - shift;
+            if v.abs() > best.abs() {
+                best = v;
+            }
+        }
+        best
+    };
+    let c0_back = if y != T::zero() { -a0 / y } else { T::zero() };
+    let (b, c0) = if y != T::zero() && y * y > c0_back.abs() {
+        ((c0_back - a1) / y, c0_back)
+    } else {
+        let b = a2 + y;
+        (b, a1 + y * b)
+    };
+    let [z0, z1] = quadratic_roots(b, c0);
+    [Complex::new(y, T::zero()), z0, z1]
 }
 
 /// The stable eigenvalues `l` (`Re l <= 0`) of a `2N x 2N` Hamiltonian whose upper Hessenberg
@@ -358,6 +426,41 @@ mod tests {
             }
             // Conjugate pairs together, Im > 0 first.
             for k in 0..4 {
+                if found[k].im > 0.0 {
+                    assert_eq!(found[k + 1], found[k].conj());
+                }
+            }
+        }
+    }
+
+    /// The closed-form cubic: three real roots (close, spread over 12 decades, with a zero),
+    /// one real root below, between and above a complex pair; each root within `1e-12`
+    /// relative of the exact ones before any polish (where they are well separated), and a
+    /// triple root to `eps^(1/3)`.
+    #[test]
+    fn cubic_roots_of_known_cubics() {
+        let r = |re: f64, im: f64| Complex::new(re, im);
+        let cases: [([Complex<f64>; 3], f64); 7] = [
+            ([r(1.0, 0.0), r(2.0, 0.0), r(3.0, 0.0)], 1e-12),
+            ([r(1.0, 0.0), r(1e6, 0.0), r(1e12, 0.0)], 1e-12),
+            ([r(0.0, 0.0), r(-2.0, 0.0), r(5.0, 0.0)], 1e-12),
+            ([r(1e-3, 0.0), r(1.0, 2.0), r(1.0, -2.0)], 1e-12),
+            ([r(0.2, 0.0), r(-0.1, 0.18), r(-0.1, -0.18)], 1e-12),
+            ([r(1e4, 0.0), r(-3.0, 1.0), r(-3.0, -1.0)], 1e-12),
+            ([r(2.0, 0.0), r(2.0, 0.0), r(2.0, 0.0)], 1e-4),
+        ];
+        for (roots, tol) in &cases {
+            // y^3 + a2 y^2 + a1 y + a0 from the roots (real coefficients).
+            let [u, v, w] = *roots;
+            let a2 = -(u + v + w);
+            let a1 = u * v + u * w + v * w;
+            let a0 = -(u * v * w);
+            let found = cubic_roots(a2.re, a1.re, a0.re);
+            for z in &found {
+                let err = if norm(*z) == 0.0 { 0.0 } else { nearest(*z, roots) };
+                assert!(err <= *tol, "{roots:?}: {z} off by {err:e}");
+            }
+            for k in 0..3 {
                 if found[k].im > 0.0 {
                     assert_eq!(found[k + 1], found[k].conj());
                 }

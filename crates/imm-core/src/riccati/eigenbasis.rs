@@ -84,8 +84,9 @@ impl<T: Real, const N: usize> EigenBasis<T, N> {
 /// `c`, otherwise `1 x 1`) and symmetric `C`, block by block, `F_qp = F_pq^T`:
 /// `L_p^T F_pq + F_pq L_q = C_pq` is a division for two `1 x 1` blocks, a `2 x 2` system in
 /// closed form for a `2 x 2` and a `1 x 1` block (its determinant is `(a + l)^2 + b^2` for
-/// the pair `a +- i b` and the real `l`, never small next to the pivot sizes), and
-/// [`super::sylvester::block_sylvester`] for two `2 x 2` blocks.
+/// the pair `a +- i b` and the real `l`, never small next to the pivot sizes), the same for a
+/// pair's own block (symmetric `F`: three unknowns, determinant `4 |l|^2`), and
+/// [`super::sylvester::block_sylvester`] for two different `2 x 2` blocks.
 fn block_diagonal_lyapunov<T: Real, const N: usize>(
     lam: &SMatrix<T, N, N>,
     pair: &[bool; N],
@@ -118,6 +119,18 @@ fn block_diagonal_lyapunov<T: Real, const N: usize>(
                     f[(k + 1, r)] = f1;
                     f[(r, k)] = f0;
                     f[(r, k + 1)] = f1;
+                }
+                (true, true) if i0 == j0 => {
+                    // A pair's own block, [[a, u], [w, a]] with u w = -b^2: F symmetric, three
+                    // unknowns, in closed form (the determinant 4 (a^2 + b^2) = 4 |l|^2).
+                    let (a, u, w) = (lam[(i0, i0)], lam[(i0, i0 + 1)], lam[(i0 + 1, i0)]);
+                    let (c0, c1, c2) = (c[(i0, i0)], c[(i0, i0 + 1)], c[(i0 + 1, i0 + 1)]);
+                    let two = T::one() + T::one();
+                    let f1 = (two * a * c1 - u * c0 - w * c2) / (two * two * (a * a - u * w));
+                    let inv_2a = T::one() / (two * a);
+                    f[(i0, i0)] = (c0 - two * w * f1) * inv_2a;
+                    f[(i0, i0 + 1)] = f1;
+                    f[(i0 + 1, i0 + 1)] = (c2 - two * u * f1) * inv_2a;
                 }
                 (true, true) => {
                     let block = |k0: usize| {

@@ -9,6 +9,13 @@
 //!
 //! Algorithm, for each stable eigenvalue `s` from the polynomial (a complex pair by its member
 //! with `Im s > 0`, in complex arithmetic; a real one in real arithmetic):
+//! 0. the recurrence on the rows of `(h - s I) y = 0` (`by_recurrence`): `y[K-1] = 1`, and
+//!    row `i` gives `y[i-1]` through the subdiagonal entry, whose reciprocals serve every
+//!    shift: `K^2 / 2` multiply-adds and no division per eigenvalue. Rows `1..K` then hold to
+//!    rounding, so the residual is row 0's alone and known exactly, and so is the Rayleigh
+//!    quotient's correction of `s`. The recurrence is unstable where the subdiagonal is small
+//!    against the rest of its row, which is exactly what that residual shows; if it exceeds
+//!    `RECURRENCE_TOL`, steps 1-3 take over;
 //! 1. `h - s I = P L U` by Gaussian elimination with partial pivoting (a Hessenberg matrix
 //!    needs one row exchange and one multiplier per column), pivots below `eps ||H||_1`
 //!    replaced by it, as LAPACK `xLAEIN` does;
@@ -22,23 +29,20 @@
 //! 4. `v = Z y`, stored as in `eigvec`: `Re v` and, for a pair, `Im v`, unit columns, with
 //!    the block-diagonal `L` of `H [X1; X2] = [X1; X2] L`.
 //!
-//! The eigenvectors so found are those of `H` up to the residual of step 3 (a backward error of
-//! that size), as the Schur form's are up to its rounding. What inverse iteration cannot see
-//! is a subspace that eigenvectors do not span well (close or defective stable eigenvalues):
-//! there the computed vectors lean together and `X1` is ill-conditioned, just as with the
-//! Schur form's back-substitution. Either way, the caller takes this basis only on trial:
-//! `X = X2 X1^-1` must pass the refinement's accuracy test (its first Newton correction at most
+//! The eigenvectors so found are those of `H` up to the residual of step 0 or 3 (a backward
+//! error of that size), as the Schur form's are up to its rounding. What neither can see is a
+//! subspace that eigenvectors do not span well (close or defective stable eigenvalues): there
+//! the computed vectors lean together and `X1` is ill-conditioned, just as with the Schur
+//! form's back-substitution. Either way, the caller takes this basis only on trial: `X = X2
+//! X1^-1` must pass the refinement's accuracy test (its first Newton correction at most
 //! `sqrt(eps) ||X||`, module `eigenbasis`) and every acceptance check of the solve, or the
 //! solve starts over with the Schur form. So the result is never less checked than the Schur
-//! form's; it is only cheaper when it passes. Measured on the IMM design (callgrind,
-//! `scripts/profile_riccati.sh`): the basis costs 7.9k instructions instead of 12.7k (three
-//! Francis sweeps and the back-substitution), and the cold solve 36.1k -> 29.2k with the
-//! other changes of that round (`riccati/n4_f64` 3.66-3.72 -> 3.27-3.29 us, same day).
-//!
-//! Cost model: per eigenpair `O(K^2)` operations, but in one chain of dependent steps (a
-//! division per column, then the back-substitution), so the instructions per cycle are low;
-//! at `N = 8` the trial saves instructions (209k -> 198k per solve) but not time (18.4 ->
-//! 19.7 us), hence [`TRIAL_MAX_N`].
+//! form's; it is only cheaper when it passes. Measured (callgrind,
+//! `scripts/profile_riccati.sh`): on the IMM design the basis costs 2.9k instructions instead
+//! of 12.7k (three Francis sweeps and the back-substitution), every eigenvalue by the
+//! recurrence, and its `X` agrees with the Schur form's to 1e-14 before refinement; the cold
+//! solve went 36.1k -> 22.8k with the other changes of that round. On the `N = 8` problem of
+//! `riccati/n8_f64` the solve takes 160k instructions instead of 206k.
 //!
 //! For `f64` only (the drive's `f32` solves link none of it; see [`applies`]).
 
@@ -47,19 +51,11 @@ use super::schur::Sq;
 use crate::scalar::{Real, c};
 use nalgebra::Complex;
 
-/// Whether cold solves of size `N` try this basis first: where they have the polynomial's
-/// eigenvalues and refine in the eigenvector basis (double precision only), up to
-/// [`TRIAL_MAX_N`].
-pub(crate) fn applies<T: Real, const N: usize>() -> bool {
-    N <= TRIAL_MAX_N && super::charpoly::applies::<T>() && super::eigenbasis::applies::<T>()
+/// Whether cold solves try this basis first: where they have the polynomial's eigenvalues and
+/// refine in the eigenvector basis, in double precision only.
+pub(crate) fn applies<T: Real>() -> bool {
+    super::charpoly::applies::<T>() && super::eigenbasis::applies::<T>()
 }
-
-/// The largest `N` whose cold solves try inverse iteration first. Its instruction count is
-/// lower at every size (`N = 8`: 198k against 209k per solve, callgrind), but each eigenpair
-/// is one long chain of dependent divisions and back-substitution steps, which runs at a
-/// fraction of the Francis sweeps' instructions per cycle: same-day medians `riccati/n4_f64`
-/// 3.66 -> 3.37 us, but `riccati/n8_f64` 18.4 -> 19.7 us.
-pub(crate) const TRIAL_MAX_N: usize = 4;
 
 /// The largest accepted eigenpair residual `||h y - l y|| / (||H||_1 ||y||)`: `sqrt(eps)`.
 /// An eigenvector with this residual gives an `X` whose first Newton correction is still
@@ -67,6 +63,14 @@ pub(crate) const TRIAL_MAX_N: usize = 4;
 /// spectrum); a larger residual means that inverse iteration did not converge (a shift too far
 /// from its eigenvalue, or close eigenvalues), and the Schur form is cheaper than more steps.
 const RESIDUAL_TOL: f64 = 1.5e-8;
+
+/// The largest accepted residual of the recurrence (step 0), relative as [`RESIDUAL_TOL`]:
+/// below it the recurrence's eigenpair is as good as inverse iteration's, above it the
+/// factorisation takes over. On the random problems of `random_problems_agree_with_the_schur_basis`
+/// the recurrence's residuals fall in two groups, 1e-18 to 1e-13 (97 %) and above 1 (where it is
+/// unstable, 3 %), with none between (measured once over 5604 eigenvalues); 1e-10 lies well
+/// inside the gap.
+const RECURRENCE_TOL: f64 = 1e-10;
 
 /// The stable basis from the Hessenberg form `h` (`K = 2N`), its transformation `z` (stored
 /// transposed, as `schur::hessenberg` leaves it), the stable eigenvalues `shifts` (complex
@@ -90,6 +94,14 @@ pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
         let v = T::EPSILON * hnorm;
         if v > T::MIN_POSITIVE { v } else { T::MIN_POSITIVE }
     };
+    // The subdiagonal's reciprocals for `by_recurrence`, if it has no zero.
+    let mut inv_sub = [zero; K];
+    let mut unreduced = true;
+    for i in 1..K {
+        inv_sub[i] = T::one() / h[i][i - 1];
+        unreduced &= inv_sub[i].finite();
+    }
+    let inv_sub = if unreduced { Some(&inv_sub) } else { None };
     let mut out = StableBasis::zeros();
     let mut col = 0;
     while col < N {
@@ -99,10 +111,10 @@ pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
             return None;
         }
         let ((yre, yim), l) = if pair {
-            let (y, l) = eigenpair::<[Complex<T>; K], T, K>(h, s, tiny, tol)?;
+            let (y, l) = eigenpair::<[Complex<T>; K], T, K>(h, inv_sub, s, tiny, tol)?;
             (y.parts(), l)
         } else {
-            let (y, l) = eigenpair::<[T; K], T, K>(h, s.re, tiny, tol)?;
+            let (y, l) = eigenpair::<[T; K], T, K>(h, inv_sub, s.re, tiny, tol)?;
             (y.parts(), l)
         };
         if !(l.re < -axis) || (pair && !(l.im > zero)) {
@@ -317,15 +329,57 @@ fn one_step_enough<T: Real>(growth: T, tiny: T) -> bool {
     growth * tiny >= c::<T>(1.0 / RESIDUAL_TOL) * T::EPSILON
 }
 
+/// The eigenvector of the upper Hessenberg `h` at `s` by the recurrence on its rows (step 0
+/// of the module documentation): `y[K-1] = 1`, and row `i = K-1, ..., 1` of `(h - s I) y = 0`
+/// gives `y[i-1]` through the subdiagonal entry (`inv_sub[i] = 1 / h[i][i-1]`, all nonzero).
+/// Rows `1..K` then hold to rounding (`K eps ||h|| ||y||`), and the residual is row 0's, `r0`:
+/// the Rayleigh quotient is `l = s + conj(y0) r0 / ||y||^2`, and the residual of `(l, y)` is
+/// `|r0| (1 - |y0|^2 / ||y||^2)^(1/2)`, accepted if within `tol ||y||` (else `None`, and the
+/// caller factorises). `K^2 / 2` multiply-adds and no division; unstable where the
+/// subdiagonal is small against the rest (the error then grows along the recurrence), which
+/// is exactly what the residual test sees.
+fn by_recurrence<V: Vector<T, K>, T: Real, const K: usize>(
+    h: &Sq<T, K>,
+    inv_sub: &[T; K],
+    s: V::S,
+    tol: T,
+) -> Option<(V, Complex<T>)> {
+    let mut y = V::of_real(&[T::zero(); K]);
+    y.set(K - 1, V::of(T::one()));
+    for i in (1..K).rev() {
+        let acc = V::real_dot_from(&h[i], &y, i) - s * y.get(i);
+        y.set(i - 1, V::of(T::zero()) - acc * V::of(inv_sub[i]));
+    }
+    let m = y.max_abs1();
+    if !(m.finite() && m > T::zero()) {
+        return None;
+    }
+    y.scale(T::one() / m);
+    let r0 = V::real_dot_from(&h[0], &y, 0) - s * y.get(0);
+    let (y0, den) = (V::to_complex(y.get(0)), V::inner(&y, &y).1);
+    let r0c = V::to_complex(r0);
+    let l = V::to_complex(s) + y0.conj() * r0c * (T::one() / den);
+    let res2 = r0c.norm_sqr() * (T::one() - y0.norm_sqr() / den);
+    if !(l.re.finite() && l.im.finite() && res2 <= tol * tol * den) {
+        return None;
+    }
+    Some((y, l))
+}
+
 /// Steps 1-3 of the module documentation for one shift `s`: the eigenvector `y` of the upper
 /// Hessenberg `h` (in `h`'s coordinates, largest entry 1) and its Rayleigh quotient; `None` if
 /// the residual exceeds `tol` (absolute, against `||y||`) or anything is not finite.
 fn eigenpair<V: Vector<T, K>, T: Real, const K: usize>(
     h: &Sq<T, K>,
+    inv_sub: Option<&[T; K]>,
     s: V::S,
     tiny: T,
     tol: T,
 ) -> Option<(V, Complex<T>)> {
+    let rtol = tol * c::<T>(RECURRENCE_TOL / RESIDUAL_TOL);
+    if let Some(pair) = inv_sub.and_then(|r| by_recurrence::<V, T, K>(h, r, s, rtol)) {
+        return Some(pair);
+    }
     // u = h - s I, by rows (zero left of the subdiagonal).
     let mut u: [V; K] = core::array::from_fn(|i| V::of_real(&h[i]));
     for (i, r) in u.iter_mut().enumerate() {
@@ -508,14 +562,13 @@ mod tests {
         let counts = [
             random_problems::<1>(1, 100),
             random_problems::<2>(2, 100),
-            random_problems::<3>(3, 100),
             random_problems::<4>(4, 100),
+            random_problems::<6>(6, 100),
+            random_problems::<8>(8, 100),
         ];
         for (taken, total) in counts {
             assert!(total >= 90 && taken * 10 >= total * 9, "taken {taken} of {total}");
         }
-        // Above `TRIAL_MAX_N` the cold solve takes the Schur form directly.
-        assert_eq!(random_problems::<5>(5, 20).0, 0);
     }
 
     /// Which basis a cold solve of `(a, s, q)` ends with: `Some(true)` inverse iteration's,
@@ -619,6 +672,74 @@ mod tests {
         // A complex shift without its conjugate next to it is refused outright.
         let lone = [Complex::new(shifts[0].re, 0.5), shifts[1]];
         assert!(stable_basis::<f64, 2, 4>(&h, &z, &lone, hnorm, 1e-9).is_none());
+    }
+
+    /// The recurrence (step 0) on a Hessenberg matrix with a tiny subdiagonal entry: for the
+    /// eigenvalues whose eigenvectors live above that entry, the recurrence from `y[K-1] = 1`
+    /// divides the rounding of the rows below by it; its residual shows that (`None`), and the
+    /// factorised inverse iteration still finds every eigenpair to rounding. On the IMM design
+    /// the recurrence serves every eigenvalue.
+    #[test]
+    fn recurrence_is_checked_by_its_residual() {
+        let tiny_sub = 1e-13;
+        let h: Sq<f64, 4> = [
+            [-1.0, 2.0, 0.3, -0.7],
+            [1.0, -3.0, 0.5, 0.1],
+            [0.0, tiny_sub, -5.0, 1.5],
+            [0.0, 0.0, 2.0, -7.0],
+        ];
+        let m = SMatrix::<f64, 4, 4>::from_fn(|i, j| h[i][j]);
+        let e = schur::eigenvalues(&m, 480).ok().unwrap();
+        let inv_sub = [0.0, 1.0, 1.0 / tiny_sub, 0.5];
+        let hnorm = 11.0;
+        let tol = RESIDUAL_TOL * hnorm;
+        let rtol = RECURRENCE_TOL * hnorm;
+        let mut refused = 0;
+        for k in 0..4 {
+            assert_eq!(e.im[k], 0.0);
+            let l = e.re[k];
+            refused +=
+                usize::from(by_recurrence::<[f64; 4], f64, 4>(&h, &inv_sub, l, rtol).is_none());
+            let (y, lr) =
+                eigenpair::<[f64; 4], f64, 4>(&h, Some(&inv_sub), l, f64::EPSILON * hnorm, tol)
+                    .unwrap();
+            let r: f64 = (0..4)
+                .map(|i| {
+                    let hy: f64 = (0..4).map(|j| h[i][j] * y[j]).sum();
+                    (hy - lr.re * y[i]).powi(2)
+                })
+                .sum::<f64>()
+                .sqrt();
+            let yn = y.iter().map(|v| v * v).sum::<f64>().sqrt();
+            assert!(r <= 1e-14 * hnorm * yn, "eigenvalue {l}: residual {r:e}");
+        }
+        assert!(refused >= 1, "the recurrence was accepted everywhere");
+
+        let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+        let lin = StateScaling::<f64, 4>::imm_default()
+            .scale_linearization(&plant.jacobian(&SVector::from([51.87, 3.097e6, 0.05, 0.1])));
+        let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
+        let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
+        let bal = hamiltonian::balance(&lin.a, &s, &q);
+        let mut h: Sq<f64, 8> = [[0.0; 8]; 8];
+        let mut z: Sq<f64, 8> = [[0.0; 8]; 8];
+        for (i, row) in z.iter_mut().enumerate() {
+            row[i] = 1.0;
+        }
+        let hnorm = hamiltonian::build(&bal, &mut h);
+        schur::hessenberg(&mut h, &mut z, true);
+        let shifts = charpoly::stable_eigenvalues::<f64, 4, 8>(&h, hnorm).unwrap();
+        let inv_sub: [f64; 8] =
+            core::array::from_fn(|i| if i == 0 { 0.0 } else { 1.0 / h[i][i - 1] });
+        let rtol = RECURRENCE_TOL * hnorm;
+        for sft in shifts.iter().filter(|l| l.im >= 0.0) {
+            let ok = if sft.im > 0.0 {
+                by_recurrence::<[Complex<f64>; 8], f64, 8>(&h, &inv_sub, *sft, rtol).is_some()
+            } else {
+                by_recurrence::<[f64; 8], f64, 8>(&h, &inv_sub, sft.re, rtol).is_some()
+            };
+            assert!(ok, "IMM eigenvalue {sft}: the recurrence was refused");
+        }
     }
 
     /// A double stable eigenvalue (`A = -I`, `S = 0`; any basis of its eigenspace will do) and

@@ -245,7 +245,7 @@ pub fn solve_care<T: Real, const N: usize>(
     let steps = opts.max_refinement_steps;
     // In f64 the basis from inverse iteration comes first (module `invit`); its `X` must pass
     // the eigenbasis Newton step and every check, or the solve starts over with the Schur form.
-    let trial = steps > 0 && invit::applies::<T, N>();
+    let trial = steps > 0 && invit::applies::<T>();
     let mut basis = None;
     let e = eigen_solution(&bal, None, Some(&mut basis), trial, opts)?;
     let cold = |e: &EigenSolution<T, N>, basis| ColdSolve { eig: e.eig, basis, trial: e.trial };
@@ -342,7 +342,7 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
     // `invit`), which leaves `h` and `z` as they are for the Schur form if it fails.
     let tried = match (&cold_shifts, trial) {
         // (`applies` again: a compile-time constant, so that single precision links none of it.)
-        (Some(e), true) if invit::applies::<T, N>() => {
+        (Some(e), true) if invit::applies::<T>() => {
             invit::stable_basis::<T, N, K>(&h, &z, e, hnorm, opts.imag_axis_tol)
         }
         _ => None,
