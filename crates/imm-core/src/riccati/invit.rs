@@ -46,8 +46,8 @@
 //!
 //! For `f64` only (the drive's `f32` solves link none of it; see [`applies`]).
 
-use super::eigvec::{StableBasis, back_transform};
-use super::schur::Sq;
+use super::eigvec::StableBasis;
+use super::schur::{Reflectors, Sq};
 use crate::scalar::{Real, c};
 use nalgebra::Complex;
 
@@ -72,14 +72,14 @@ const RESIDUAL_TOL: f64 = 1.5e-8;
 /// inside the gap.
 const RECURRENCE_TOL: f64 = 1e-10;
 
-/// The stable basis from the Hessenberg form `h` (`K = 2N`), its transformation `z` (stored
-/// transposed, as `schur::hessenberg` leaves it), the stable eigenvalues `shifts` (complex
+/// The stable basis from the Hessenberg form `h` (`K = 2N`), the reflectors `refl` of its
+/// transformation (`schur::hessenberg_reflectors`), the stable eigenvalues `shifts` (complex
 /// pairs as consecutive entries, `Im > 0` first, as `charpoly::stable_eigenvalues` returns
 /// them) and `hnorm = ||H||_1`; `None` when any eigenpair fails the checks of the module
 /// documentation (the caller then takes the Schur form).
 pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
     h: &Sq<T, K>,
-    z: &Sq<T, K>,
+    refl: &Reflectors<T, K>,
     shifts: &[Complex<T>; N],
     hnorm: T,
     imag_tol: T,
@@ -102,7 +102,10 @@ pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
         unreduced &= inv_sub[i].finite();
     }
     let inv_sub = if unreduced { Some(&inv_sub) } else { None };
-    let mut out = StableBasis::zeros();
+    // The eigenvectors in `h`'s coordinates, a real one as one column, a pair as two (real
+    // and imaginary part), with their eigenvalues; mapped back by `Z` all at once.
+    let mut cols = [[zero; K]; N];
+    let mut eig = [Complex::new(zero, zero); N];
     let mut col = 0;
     while col < N {
         let s = shifts[col];
@@ -110,18 +113,28 @@ pub(crate) fn stable_basis<T: Real, const N: usize, const K: usize>(
         if pair && !(col + 1 < N && shifts[col + 1].im == -s.im && shifts[col + 1].re == s.re) {
             return None;
         }
-        let ((yre, yim), l) = if pair {
+        let l = if pair {
             let (y, l) = eigenpair::<[Complex<T>; K], T, K>(h, inv_sub, s, tiny, tol)?;
-            (y.parts(), l)
+            (cols[col], cols[col + 1]) = y.parts();
+            l
         } else {
             let (y, l) = eigenpair::<[T; K], T, K>(h, inv_sub, s.re, tiny, tol)?;
-            (y.parts(), l)
+            cols[col] = y;
+            l
         };
         if !(l.re < -axis) || (pair && !(l.im > zero)) {
             return None;
         }
-        let (vre, vim) = back_transform(z, &yre, &yim, K);
-        out.put(col, &vre, &vim, l, pair).ok()?;
+        eig[col] = l;
+        col += if pair { 2 } else { 1 };
+    }
+    refl.apply_columns(&mut cols);
+    let mut out = StableBasis::zeros();
+    let mut col = 0;
+    while col < N {
+        let pair = eig[col].im > zero;
+        let vim = if pair { &cols[col + 1] } else { &[zero; K] };
+        out.put(col, &cols[col], vim, eig[col], pair).ok()?;
         col += if pair { 2 } else { 1 };
     }
     Some(out)
@@ -656,12 +669,9 @@ mod tests {
         let q = SMatrix::<f64, 2, 2>::identity();
         let bal = hamiltonian::balance(&a, &s, &q);
         let mut h: Sq<f64, 4> = [[0.0; 4]; 4];
-        let mut z: Sq<f64, 4> = [[0.0; 4]; 4];
-        for (i, row) in z.iter_mut().enumerate() {
-            row[i] = 1.0;
-        }
         let hnorm = hamiltonian::build(&bal, &mut h);
-        schur::hessenberg(&mut h, &mut z, true);
+        let mut z = schur::Reflectors::new();
+        schur::hessenberg_reflectors(&mut h, &mut z);
         let shifts = charpoly::stable_eigenvalues::<f64, 2, 4>(&h, hnorm).unwrap();
         assert!(shifts.iter().all(|l| l.im == 0.0), "{shifts:?}");
         let good = stable_basis::<f64, 2, 4>(&h, &z, &shifts, hnorm, 1e-9).unwrap();

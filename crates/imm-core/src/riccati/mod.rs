@@ -325,7 +325,10 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
     if !hnorm.finite() {
         return Err(RiccatiError::NonFinite);
     }
-    schur::hessenberg(&mut h, &mut z, true);
+    // The reflectors are kept, and `Z` formed only for the Schur form: the trial basis below
+    // maps its few vectors back by the reflectors themselves.
+    let mut refl = schur::Reflectors::<T, K>::new();
+    schur::hessenberg_reflectors(&mut h, &mut refl);
     let mut shifts = schur::Hints::<T, K>::none();
     let cold_shifts = match previous {
         None if charpoly::applies::<T>() => charpoly::stable_eigenvalues::<T, N, K>(&h, hnorm),
@@ -339,11 +342,11 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
         }
     }
     // The f64 cold solve first tries inverse iteration at the polynomial's eigenvalues (module
-    // `invit`), which leaves `h` and `z` as they are for the Schur form if it fails.
+    // `invit`), which leaves `h` as it is for the Schur form if it fails.
     let tried = match (&cold_shifts, trial) {
         // (`applies` again: a compile-time constant, so that single precision links none of it.)
         (Some(e), true) if invit::applies::<T>() => {
-            invit::stable_basis::<T, N, K>(&h, &z, e, hnorm, opts.imag_axis_tol)
+            invit::stable_basis::<T, N, K>(&h, &refl, e, hnorm, opts.imag_axis_tol)
         }
         _ => None,
     };
@@ -352,6 +355,7 @@ fn eigen_k<T: Real, const N: usize, const K: usize>(
             return Ok(e);
         }
     }
+    refl.accumulate(&mut z);
     let eig = schur::hqr(&mut h, &mut z, true, true, opts.max_schur_iterations, &mut shifts)
         .map_err(|_| RiccatiError::SchurNotConverged)?;
     let basis = eigvec::stable_basis::<T, N, K>(&h, &z, &eig, hnorm, opts.imag_axis_tol)?;

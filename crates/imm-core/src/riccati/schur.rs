@@ -107,18 +107,95 @@ fn sign<T: Real>(a: T, b: T) -> T {
     if b >= T::zero() { a.abs() } else { -a.abs() }
 }
 
+/// The Householder reflectors of a Hessenberg reduction, `H_k = I - v_k v_k^T / hh_k` (`v_k`
+/// zero in its entries `0..=k`; `1 / hh_k = 0` for a skipped column), whose product is the
+/// transformation `Z = H_0 H_1 ... H_{K-3}` of `Z^T H Z = h`.
+pub(crate) struct Reflectors<T, const K: usize> {
+    v: Sq<T, K>,
+    inv_hh: [T; K],
+}
+
+impl<T: Real, const K: usize> Reflectors<T, K> {
+    /// No reflectors yet (the identity).
+    pub(crate) fn new() -> Self {
+        Self { v: [[T::zero(); K]; K], inv_hh: [T::zero(); K] }
+    }
+
+    /// `z <- Z^T z` (so `z = Z^T` from the identity: `z` is stored transposed, `z[j][r] =
+    /// Z[r][j]`, as [`hqr`] takes it): `z <- H_k z` for `k = 0, 1, ...`, contiguous rows
+    /// (vectorised).
+    pub(crate) fn accumulate(&self, z: &mut Sq<T, K>) {
+        for (k, (v, &inv_hh)) in self.v.iter().zip(self.inv_hh.iter()).enumerate().take(K - 2) {
+            if inv_hh == T::zero() {
+                continue;
+            }
+            let mut f = [T::zero(); K];
+            for (zr, &vj) in z[k + 1..].iter().zip(v[k + 1..].iter()) {
+                for (fr, &zv) in f.iter_mut().zip(zr.iter()) {
+                    *fr += vj * zv;
+                }
+            }
+            for fr in f.iter_mut() {
+                *fr *= inv_hh;
+            }
+            for (zr, &vj) in z[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
+                for (zv, &fr) in zr.iter_mut().zip(f.iter()) {
+                    *zv -= fr * vj;
+                }
+            }
+        }
+    }
+
+    /// `x <- Z x` for each column `x` of `cols`: `H_{K-3}` first, about `K^2` multiply-adds
+    /// per column (a fraction of forming `Z`, for the `N` vectors a cold solve maps back).
+    /// Each reflector is applied to all columns before the next, so that the columns' chains
+    /// of dependent products overlap.
+    pub(crate) fn apply_columns<const M: usize>(&self, cols: &mut [[T; K]; M]) {
+        for k in (0..K.saturating_sub(2)).rev() {
+            let (v, inv_hh) = (&self.v[k], self.inv_hh[k]);
+            if inv_hh == T::zero() {
+                continue;
+            }
+            let mut d = [T::zero(); M];
+            for (dc, x) in d.iter_mut().zip(cols.iter()) {
+                for (&vj, &xj) in v[k + 1..].iter().zip(x[k + 1..].iter()) {
+                    *dc += vj * xj;
+                }
+                *dc *= inv_hh;
+            }
+            for (&dc, x) in d.iter().zip(cols.iter_mut()) {
+                for (xj, &vj) in x[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
+                    *xj -= dc * vj;
+                }
+            }
+        }
+    }
+}
+
 /// Reduces `h` to upper Hessenberg form by Householder reflections, accumulating them into
-/// `z` (which must hold the identity on entry) when `want_z`.
-///
-/// The active size is the array size `K` (callers use exactly-sized arrays, so that every loop
-/// bound is a compile-time constant). `z` is stored transposed (`z[j][r] = Z[r][j]`, in
-/// [`hqr`] too), so that the accumulation updates contiguous rows and vectorises. Both
-/// one-sided updates run along rows (contiguous): `f^T = v^T H` accumulated over rows, then
-/// `H <- H - v f^T / hh`; and `g = H v`, `H <- H - g v^T / hh`.
+/// `z` (which must hold the identity on entry) when `want_z` (see [`hessenberg_reflectors`]).
 pub(crate) fn hessenberg<T: Real, const K: usize>(
     h: &mut Sq<T, K>,
     z: &mut Sq<T, K>,
     want_z: bool,
+) {
+    let mut r = Reflectors::new();
+    hessenberg_reflectors(h, &mut r);
+    if want_z {
+        r.accumulate(z);
+    }
+}
+
+/// Reduces `h` to upper Hessenberg form by Householder reflections, recorded in `refl` (which
+/// must be [`Reflectors::new`] on entry).
+///
+/// The active size is the array size `K` (callers use exactly-sized arrays, so that every loop
+/// bound is a compile-time constant). Both one-sided updates run along rows (contiguous):
+/// `f^T = v^T H` accumulated over rows, then `H <- H - v f^T / hh`; and `g = H v`, `H <- H -
+/// g v^T / hh`.
+pub(crate) fn hessenberg_reflectors<T: Real, const K: usize>(
+    h: &mut Sq<T, K>,
+    refl: &mut Reflectors<T, K>,
 ) {
     if K < 3 {
         return;
@@ -184,23 +261,7 @@ pub(crate) fn hessenberg<T: Real, const K: usize>(
                 *hv -= f * vj;
             }
         }
-        if want_z {
-            // `z` holds `Z^T`: `Z^T <- (I - v v^T / hh) Z^T`, contiguous rows (vectorised).
-            let mut f = [zero; K];
-            for (zr, &vj) in z[k + 1..].iter().zip(v[k + 1..].iter()) {
-                for (fr, &zv) in f.iter_mut().zip(zr.iter()) {
-                    *fr += vj * zv;
-                }
-            }
-            for fr in f.iter_mut() {
-                *fr *= inv_hh;
-            }
-            for (zr, &vj) in z[k + 1..].iter_mut().zip(v[k + 1..].iter()) {
-                for (zv, &fr) in zr.iter_mut().zip(f.iter()) {
-                    *zv -= fr * vj;
-                }
-            }
-        }
+        (refl.v[k], refl.inv_hh[k]) = (v, inv_hh);
     }
 }
 
@@ -560,4 +621,47 @@ pub(crate) fn eigenvalues<T: Real, const N: usize>(
     let mut z: Sq<T, N> = [[T::zero(); N]; N];
     hessenberg(&mut h, &mut z, false);
     hqr(&mut h, &mut z, false, false, max_iter, &mut Hints::none())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{SMatrix, SVector};
+
+    /// The recorded reflectors give the transformation of the reduction: `Z` formed by
+    /// `accumulate` satisfies `Z^T H Z = h` (upper Hessenberg), and `apply_columns` maps vectors by
+    /// the same `Z`.
+    #[test]
+    fn reflectors_apply_the_accumulated_transformation() {
+        let mut seed = 17u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let h0: Sq<f64, 8> = core::array::from_fn(|_| core::array::from_fn(|_| rnd()));
+        let mut h = h0;
+        let mut refl = Reflectors::new();
+        hessenberg_reflectors(&mut h, &mut refl);
+        let mut zt: Sq<f64, 8> =
+            core::array::from_fn(|i| core::array::from_fn(|j| f64::from(u8::from(i == j))));
+        refl.accumulate(&mut zt);
+        let z = SMatrix::<f64, 8, 8>::from_fn(|i, j| zt[j][i]);
+        let a = SMatrix::<f64, 8, 8>::from_fn(|i, j| h0[i][j]);
+        let t = z.transpose() * a * z;
+        for i in 0..8 {
+            for j in 0..8 {
+                let want = if i > j + 1 { 0.0 } else { h[i][j] };
+                assert!((t[(i, j)] - want).abs() <= 1e-14 * a.norm(), "({i}, {j})");
+            }
+        }
+        let x: [[f64; 8]; 3] = core::array::from_fn(|_| core::array::from_fn(|_| rnd()));
+        let mut y = x;
+        refl.apply_columns(&mut y);
+        for (yc, xc) in y.iter().zip(x.iter()) {
+            let want = z * SVector::<f64, 8>::from(*xc);
+            for i in 0..8 {
+                assert!((yc[i] - want[i]).abs() <= 1e-15 * 8.0, "{i}: {} vs {}", yc[i], want[i]);
+            }
+        }
+    }
 }
