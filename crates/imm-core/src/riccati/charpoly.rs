@@ -133,6 +133,18 @@ fn horner2<T: Real>(a: &[T], z: Complex<T>) -> (Complex<T>, Complex<T>, Complex<
     (p, dp, ddp)
 }
 
+/// [`horner2`] at a real `z`.
+#[inline(always)]
+fn horner2_real<T: Real>(a: &[T], z: T) -> (T, T, T) {
+    let (mut p, mut dp, mut ddp) = (T::one(), T::zero(), T::zero());
+    for &v in a.iter().rev() {
+        ddp = ddp * z + dp;
+        dp = dp * z + p;
+        p = p * z + v;
+    }
+    (p, dp, ddp)
+}
+
 /// A root of the monic real polynomial `z^d + sum_{j<d} a_j z^j` (`d = a.len() >= 1`) by
 /// Laguerre's method from 0, which converges (cubically near a simple root) to a root of
 /// smallest or nearly smallest modulus: the order in which forward deflation is stable.
@@ -140,6 +152,28 @@ fn laguerre<T: Real>(a: &[T]) -> Option<Complex<T>> {
     let d = T::from_usize(a.len())?;
     let mut z = Complex::new(T::zero(), T::zero());
     for _ in 0..LAGUERRE_MAX_ITER {
+        // A real iterate whose step is real (a nonnegative discriminant) in real arithmetic:
+        // the same iterate, at a fraction of the complex divisions' latency.
+        if z.im == T::zero() {
+            let (p, dp, ddp) = horner2_real(a, z.re);
+            if p == T::zero() {
+                return Some(z);
+            }
+            let g = dp / p;
+            let disc = (g * g * d - (ddp + ddp) / p * d - g * g) * (d - T::one());
+            if disc >= T::zero() {
+                let r = disc.sqrt();
+                let step = d / if g >= T::zero() { g + r } else { g - r };
+                if !step.finite() {
+                    return None;
+                }
+                z.re -= step;
+                if step * step <= T::EPSILON * T::EPSILON * z.re * z.re {
+                    return Some(z);
+                }
+                continue;
+            }
+        }
         let (p, dp, ddp) = horner2(a, z);
         if p.re == T::zero() && p.im == T::zero() {
             return Some(z);
@@ -221,6 +255,14 @@ fn real_roots<T: Real, const N: usize>(q: &[T; N]) -> Option<[Complex<T>; N]> {
         _ => {}
     }
     for y in out.iter_mut() {
+        if y.im == T::zero() {
+            let (p, dp, _) = horner2_real(q, y.re);
+            let step = p / dp;
+            if step.finite() {
+                y.re -= step;
+            }
+            continue;
+        }
         let (p, dp, _) = horner2(q, *y);
         let step = p / dp;
         if step.re.finite() && step.im.finite() {

@@ -575,12 +575,16 @@ pub(crate) fn guarded_step<T: Real, const N: usize>(
 }
 
 /// Inverse by LU with partial pivoting. `None` if a pivot is zero or the result not finite.
+/// The substitutions run on all `N` columns of the right-hand side `P` at once (row
+/// operations of length `N`, multiplying by the pivots' reciprocals): `N` independent chains
+/// that overlap, where one column after the other would wait on each division in turn.
 pub(crate) fn inverse<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> Option<SMatrix<T, N, N>> {
     let mut a = *m;
     let mut perm = [0usize; N];
     for (i, p) in perm.iter_mut().enumerate() {
         *p = i;
     }
+    let mut inv_diag = [T::zero(); N];
     for col in 0..N {
         let (p, pv) = pivot(&a, col);
         if !(pv > T::zero()) {
@@ -591,6 +595,7 @@ pub(crate) fn inverse<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> Option<S
             perm.swap(p, col);
         }
         let inv = T::one() / a[(col, col)];
+        inv_diag[col] = inv;
         for r in col + 1..N {
             let f = a[(r, col)] * inv;
             a[(r, col)] = f;
@@ -600,28 +605,34 @@ pub(crate) fn inverse<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> Option<S
             }
         }
     }
-    let mut out = SMatrix::<T, N, N>::zeros();
-    for k in 0..N {
-        // Solve L U x = P e_k.
-        let mut x = [T::zero(); N];
-        for i in 0..N {
-            let mut v = if perm[i] == k { T::one() } else { T::zero() };
-            for j in 0..i {
-                v -= a[(i, j)] * x[j];
+    // Rows of X with L U X = P: row i of P is e_{perm[i]}.
+    let mut x = [[T::zero(); N]; N];
+    for (row, &p) in x.iter_mut().zip(perm.iter()) {
+        row[p] = T::one();
+    }
+    for i in 1..N {
+        let (done, rest) = x.split_at_mut(i);
+        for (j, xj) in done.iter().enumerate() {
+            let l = a[(i, j)];
+            for (v, &w) in rest[0].iter_mut().zip(xj.iter()) {
+                *v -= l * w;
             }
-            x[i] = v;
-        }
-        for i in (0..N).rev() {
-            let mut v = x[i];
-            for j in i + 1..N {
-                v -= a[(i, j)] * x[j];
-            }
-            x[i] = v / a[(i, i)];
-        }
-        for i in 0..N {
-            out[(i, k)] = x[i];
         }
     }
+    for i in (0..N).rev() {
+        let (head, tail) = x.split_at_mut(i + 1);
+        let xi = &mut head[i];
+        for (j, xj) in tail.iter().enumerate() {
+            let u = a[(i, i + 1 + j)];
+            for (v, &w) in xi.iter_mut().zip(xj.iter()) {
+                *v -= u * w;
+            }
+        }
+        for v in xi.iter_mut() {
+            *v *= inv_diag[i];
+        }
+    }
+    let out = SMatrix::<T, N, N>::from_fn(|i, k| x[i][k]);
     if out.iter().all(|v| v.finite()) { Some(out) } else { None }
 }
 

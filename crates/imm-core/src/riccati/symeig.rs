@@ -113,6 +113,7 @@ pub(crate) fn inverse_step<T: Real, const N: usize>(
     // l[i][j] (j < i): the unit lower factor; d: the pivots; y: the forward solution.
     let mut l = [[T::zero(); N]; N];
     let mut d = [T::zero(); N];
+    let mut inv_d = [T::zero(); N];
     let mut y = *v;
     for j in 0..N {
         let mut dj = x[(j, j)] - shift;
@@ -124,6 +125,7 @@ pub(crate) fn inverse_step<T: Real, const N: usize>(
         }
         d[j] = dj;
         let inv = T::one() / dj;
+        inv_d[j] = inv;
         for i in j + 1..N {
             let mut w = x[(i, j)];
             for k in 0..j {
@@ -138,7 +140,8 @@ pub(crate) fn inverse_step<T: Real, const N: usize>(
         y[j] = yj;
     }
     for j in (0..N).rev() {
-        let mut w = y[j] / d[j];
+        // The reciprocal, not a second division on the substitution's critical path.
+        let mut w = y[j] * inv_d[j];
         for i in j + 1..N {
             w -= l[i][j] * y[i];
         }
