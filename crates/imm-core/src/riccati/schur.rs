@@ -207,22 +207,30 @@ pub(crate) fn hessenberg_reflectors<T: Real, const K: usize>(
     let safe_lo = (T::MIN_POSITIVE / T::EPSILON).sqrt();
     let safe_hi = T::MAX.sqrt() / T::of_f64(K as f64);
     for k in 0..K - 2 {
+        // The column's 1-norm and its unscaled sum of squares in one pass: in the safe range
+        // (the common case) the reflector is formed from these, with no second, dependent
+        // pass over the column on the critical path.
         let mut scale = zero;
-        for row in h[k + 1..].iter() {
-            scale += row[k].abs();
+        let mut v = [zero; K];
+        let mut ss = zero;
+        for (vi, row) in v[k + 1..].iter_mut().zip(h[k + 1..].iter()) {
+            let x = row[k];
+            scale += x.abs();
+            *vi = x;
+            ss += x * x;
         }
         if scale == zero {
             continue;
         }
         if scale > safe_lo && scale < safe_hi {
             scale = T::one();
-        }
-        let inv_scale = T::one() / scale;
-        let mut v = [zero; K];
-        let mut ss = zero;
-        for (vi, row) in v[k + 1..].iter_mut().zip(h[k + 1..].iter()) {
-            *vi = row[k] * inv_scale;
-            ss += *vi * *vi;
+        } else {
+            let inv_scale = T::one() / scale;
+            ss = zero;
+            for vi in v[k + 1..].iter_mut() {
+                *vi *= inv_scale;
+                ss += *vi * *vi;
+            }
         }
         let g = -sign(ss.sqrt(), v[k + 1]);
         let hh = ss - v[k + 1] * g;
