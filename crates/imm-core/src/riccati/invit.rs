@@ -65,12 +65,15 @@ pub(crate) fn applies<T: Real>() -> bool {
 const RESIDUAL_TOL: f64 = 1.5e-8;
 
 /// The largest accepted residual of the recurrence (step 0), relative as [`RESIDUAL_TOL`]:
-/// below it the recurrence's eigenpair is as good as inverse iteration's, above it the
-/// factorisation takes over. On the random problems of `random_problems_agree_with_the_schur_basis`
-/// the recurrence's residuals fall in two groups, 1e-18 to 1e-13 (97 %) and above 1 (where it is
-/// unstable, 3 %), with none between (measured once over 5604 eigenvalues); 1e-10 lies well
-/// inside the gap.
-const RECURRENCE_TOL: f64 = 1e-10;
+/// about 4500 `eps`. Where the recurrence is stable its residual is at the rounding level of
+/// the factorised inverse iteration, a few `K eps`; a residual far above that means that it
+/// amplified its rounding (a subdiagonal entry small against its row), and its eigenvector is
+/// then less accurate than inverse iteration's, which takes over. Measured once: on the
+/// random problems of `random_problems_agree_with_the_schur_basis` (5604 eigenvalues) the
+/// residuals are below 1e-13 (97 %) or above 1 (3 %); on the IMM design in SI units with
+/// `Q = I` (fixture `imm_si_qI_rho2e6`, condition 1.1e22) two of them are 6e-11 and 1.2e-10,
+/// and accepting the first (a bound of 1e-10) left a forward error of 7e-9 instead of 2e-16.
+const RECURRENCE_TOL: f64 = 1e-12;
 
 /// The stable basis from the Hessenberg form `h` (`K = 2N`), the reflectors `refl` of its
 /// transformation (`schur::hessenberg_reflectors`), the stable eigenvalues `shifts` (complex

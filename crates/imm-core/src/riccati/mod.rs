@@ -18,22 +18,26 @@
 //!    pair of shifts. Columns of `T` that belong only to trailing eigenvalues with `Re >= 0`
 //!    are not updated (step 5 never reads them). In `f64` the first shifts of each deflation
 //!    window are the Hamiltonian's eigenvalues from its characteristic polynomial `q(x^2)`
-//!    (module `charpoly`: La Budde's recurrence, Laguerre's method), as for hinted solves:
-//!    14 -> 3 Francis sweeps on the scaled IMM design, a quarter of the sweeps on random
-//!    problems; a sweep's deflation then also accepts a subdiagonal entry below
-//!    `2N eps ||H||` (see `schur::hqr`).
+//!    (module `charpoly`: La Budde's recurrence, Laguerre's method, the last three roots in
+//!    closed form), as for hinted solves: 14 -> 3 Francis sweeps on the scaled IMM design, a
+//!    quarter of the sweeps on random problems; a sweep's deflation then also accepts a
+//!    subdiagonal entry below `2N eps ||H||` (see `schur::hqr`). The reduction keeps its
+//!    reflectors (`schur::Reflectors`), and `Z` is formed only for the Francis sweeps.
 //! 4. Exactly `N` eigenvalues must have `Re < -imag_axis_tol ||H||_1` (and none may lie within
 //!    that distance of the axis).
 //! 5. Eigenvectors of the stable eigenvalues by back-substitution on `T`, mapped by `Z`; a
 //!    complex pair contributes its real and imaginary parts. This basis `[X1; X2]` spans the
-//!    stable invariant subspace. In `f64` at `N <= 4` (with at least one refinement step),
-//!    the cold solve first skips the Francis sweeps of step 3: inverse iteration on the
-//!    Hessenberg form at the characteristic polynomial's eigenvalues gives the eigenvectors
-//!    directly (module `invit`; 12.7k -> 7.9k instructions for the basis on the IMM design).
-//!    That basis is on trial: its `X` must pass the first eigenbasis Newton step's accuracy
-//!    test (step 7) and every acceptance check (step 8), or the solve starts over with the
-//!    Schur form. It passes on every random and IMM problem of the tests.
+//!    stable invariant subspace. In `f64` (with at least one refinement step) the cold solve
+//!    first skips the Francis sweeps of step 3: with the characteristic polynomial's
+//!    eigenvalues, the eigenvectors of the Hessenberg form come directly (module `invit`: the
+//!    recurrence on its rows, `K^2 / 2` multiply-adds per eigenvalue, whose residual is known
+//!    exactly; pivoted inverse iteration where that residual is too large), mapped back by the
+//!    reflectors. That basis is on trial: its `X` must pass the first eigenbasis Newton step's
+//!    accuracy test (step 7) and every acceptance check (step 8), or the solve starts over
+//!    with the Schur form. The solve ends with it on every random and IMM problem of the
+//!    tests.
 //! 6. `X = X2 X1^-1` by LU with partial pivoting (rcond of `X1` reported), symmetrised.
+//!    (`X1^-1` itself is kept for the eigenbasis solves of step 7.)
 //! 7. Up to `max_refinement_steps` guarded Newton-Kleinman steps (kept only if the residual
 //!    falls); once a correction is below `sqrt(eps) ||X||`, the next step reuses the previous
 //!    Lyapunov factorisation (a chord step), but only if its estimated remaining error
@@ -54,8 +58,7 @@
 //!    [`RiccatiError`]. `min_eig_x` comes from a symmetric tridiagonal QL iteration (accurate to
 //!    about `10 N eps ||X||_2`, see `symeig`); at `N <= 4`, first from a certified
 //!    Rayleigh-quotient step started at `X^-1 1` (within `40 N eps ||X||_F`; it passes where the
-//!    smallest eigenvalue stands out, as on the IMM design: the acceptance 2.5k -> 1.3k
-//!    instructions).
+//!    smallest eigenvalue stands out, as on the IMM design).
 //!
 //! [`refine_care`] (warm start) replaces steps 2-6 by a given `X0` (for instance the previous
 //! control tick's solution): it checks that `A - S X0` is Hurwitz, runs Newton-Kleinman, applies
