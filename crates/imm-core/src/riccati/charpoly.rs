@@ -6,9 +6,9 @@
 //! the square roots of the `N` roots of `q`. Shifts at them deflate a pair per Francis sweep
 //! (see `schur::hqr`'s hints): a cold Schur form of the scaled IMM design takes 3 sweeps
 //! instead of 14, random problems `N = 2..8` about a quarter of the plain sweeps (test
-//! `charpoly_shifts_save_sweeps`). The shifts cost about 2.9k instructions at `N = 4`, the
-//! sweeps they save about 20k (callgrind, `scripts/profile_riccati.sh`). At `N <= 4` the
-//! cold solve first uses them for inverse iteration instead (module `invit`).
+//! `charpoly_shifts_save_sweeps`). The shifts cost about 2.4k instructions at `N = 4`, the
+//! sweeps they save about 20k (callgrind, `scripts/profile_riccati.sh`). In `f64` the
+//! cold solve first uses them for inverse iteration instead (module `invit`), in every `N`.
 //!
 //! Algorithm:
 //! 1. La Budde's recurrence on the upper Hessenberg form `h`, about `K^3 / 6` multiply-adds:

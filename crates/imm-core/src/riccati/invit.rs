@@ -38,11 +38,13 @@
 //! `sqrt(eps) ||X||`, module `eigenbasis`) and every acceptance check of the solve, or the
 //! solve starts over with the Schur form. So the result is never less checked than the Schur
 //! form's; it is only cheaper when it passes. Measured (callgrind,
-//! `scripts/profile_riccati.sh`): on the IMM design the basis costs 2.9k instructions instead
-//! of 12.7k (three Francis sweeps and the back-substitution), every eigenvalue by the
-//! recurrence, and its `X` agrees with the Schur form's to 1e-14 before refinement; the cold
-//! solve went 36.1k -> 22.8k with the other changes of that round. On the `N = 8` problem of
-//! `riccati/n8_f64` the solve takes 160k instructions instead of 206k.
+//! `scripts/profile_riccati.sh`): on the IMM design the basis costs 3.5k instructions
+//! (including 1.4k for mapping it back by the reflectors) instead of 12.7k for three Francis
+//! sweeps and the back-substitution, every eigenvalue by the recurrence, and its `X` agrees
+//! with the Schur form's to 1e-14 before refinement; the cold solve went 36.1k -> 20.2k with
+//! the other changes of that round (`riccati/n4_f64` 3.65-3.71 -> 1.91-1.97 us, same day). On
+//! the `N = 8` problem of `riccati/n8_f64`: 206k -> 153k instructions per solve, 19.1 ->
+//! 14.4 us.
 //!
 //! For `f64` only (the drive's `f32` solves link none of it; see [`applies`]).
 

@@ -94,15 +94,17 @@
 //! recover as far as the Riccati equation's own condition number allows. Measured forward
 //! relative errors `||X - X_ref||_F / ||X_ref||_F` against 60-digit mpmath references
 //! (`tests/riccati_fixtures.rs`):
-//! - `f64`: <= 7.5e-15 on random problems N = 1..8 with condition <= 1.2e4 (3.2e-14 at
-//!   1.4e4), 6.5e-12 at condition 3e8, 1.6e-10 at 6e9; <= 3.3e-16 on the scaled IMM design at
+//! - `f64`: <= 5.4e-15 on random problems N = 1..8 with condition <= 1.2e4 (2.1e-14 at
+//!   1.4e4), 1.3e-11 at condition 3e8, 1.1e-10 at 6e9; <= 3.9e-16 on the scaled IMM design at
 //!   four operating points and rho = 12..100; <= 5.1e-16 on the same design in SI units
-//!   (condition 2e25, handled by the symplectic balancing); 2.1e-16 on CAREX 1.3 and 1.4.
-//!   (Before the characteristic-polynomial shifts of step 3: <= 5e-15, 2e-14, 1.6e-11 and
-//!   1.6e-10 on the random problems; the cold Schur form with 3 sweeps instead of 14 rounds
-//!   differently, and one refinement step at `refine_tol` leaves `eps * cond`-level errors.)
-//! - `f32`: <= 2e-7 on the scaled IMM design, 3e-7 on CAREX 1.3 and 1.4, <= 6e-6 on random
-//!   problems with condition <= 1e4 (2e-5 at 1.4e4), 1.5e-3 at condition 3e8 and 2e-4 at 6e9
+//!   (condition 2e25, handled by the symplectic balancing), 2.1e-16 with `Q = I` there
+//!   (condition 1.1e22); 2.1e-16 and 1.2e-16 on CAREX 1.3 and 1.4. These are the cold solves
+//!   that end with the inverse-iteration basis of step 5 (all of them here). (With the Schur
+//!   form and the characteristic-polynomial shifts of step 3: <= 7.5e-15, 3.2e-14, 6.5e-12
+//!   and 1.6e-10 on the random problems; the figures move with the rounding: one refinement
+//!   step at `refine_tol` leaves `eps * cond`-level errors.)
+//! - `f32`: <= 2e-7 on the scaled IMM design, 2e-7 on CAREX 1.3 and 1.4, <= 6.1e-6 on random
+//!   problems with condition <= 1.4e4 (6.1e-6), 1.3e-3 at condition 3e8 and 1.9e-3 at 6e9
 //!   (beyond `1 / eps`: where the residual test refuses, `ResidualTooLarge`, the test accepts
 //!   that too): in `f32` expect about `1e-7 * cond` and design in scaled states (model.md
 //!   section 6).

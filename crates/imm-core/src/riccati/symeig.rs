@@ -220,7 +220,7 @@ fn rayleigh_certified<T: Real, const N: usize>(
 /// `v` starts one certified Rayleigh-quotient step of [`min_eigenvalue_near`], whose
 /// certificate bounds the result within `40 N eps ||X||_F`; if the certificate fails (close
 /// smallest eigenvalues, an indefinite `X`), [`min_eigenvalue`]. Cost at `N = 4`: the cold
-/// solve's acceptance 2.5k -> 1.3k instructions when the certificate passes (as on the IMM
+/// solve's acceptance 2.5k -> 1.6k instructions when the certificate passes (as on the IMM
 /// design, whose `X` is ill-conditioned: the step starts close to the eigenvector); when it
 /// fails, one inverse step and one Rayleigh step with its Cholesky test more than
 /// [`min_eigenvalue`] (as on most random problems' `X`: of 400 random `N = 4` solutions, 97
