@@ -19,7 +19,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imm_control::core::riccati::{
-    Options, Refiner, lqr_quadratic, lyapunov_unknowns, min_rho, refine_care, solve_care,
+    Options, Refiner, lyapunov_unknowns, min_rho, refine_care, solve_care,
 };
 use nalgebra::SMatrix;
 use std::hint::black_box;
@@ -27,6 +27,9 @@ use std::hint::black_box;
 #[path = "support/imm_case.rs"]
 mod imm_case;
 use imm_case::{Walk, design, imm, stroke};
+#[path = "support/n8_case.rs"]
+mod n8_case;
+use n8_case::n8_problem;
 
 fn bench(c: &mut Criterion) {
     let (a, a2, s, q) = design();
@@ -46,16 +49,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("n4_f32", |bch| {
         bch.iter(|| solve_care(black_box(&a32), black_box(&s32), black_box(&q32), &o32))
     });
-    // n = 8: deterministic pseudo-random stabilisable LQR problem.
-    let mut seed = 12345u64;
-    let mut rnd = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    };
-    let a8 = SMatrix::<f64, 8, 8>::from_fn(|_, _| rnd());
-    let b8 = SMatrix::<f64, 8, 2>::from_fn(|_, _| rnd());
-    let s8 = lqr_quadratic(&b8, &SMatrix::<f64, 2, 2>::identity()).unwrap();
-    let q8 = SMatrix::<f64, 8, 8>::identity();
+    let (a8, s8, q8) = n8_problem();
     assert!(solve_care(&a8, &s8, &q8, &o).is_ok());
     g.bench_function("n8_f64", |bch| {
         bch.iter(|| solve_care(black_box(&a8), black_box(&s8), black_box(&q8), &o))

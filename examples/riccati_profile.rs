@@ -11,16 +11,18 @@
 
 use imm_control::core::control::GainPolicy;
 use imm_control::core::riccati::{
-    Options, RefineKind, Refiner, lqr_quadratic, lyapunov_unknowns, refine_care, solve_care,
+    Options, RefineKind, Refiner, lyapunov_unknowns, refine_care, solve_care,
 };
-use nalgebra::SMatrix;
 use std::hint::black_box;
 
 #[path = "../benches/support/imm_case.rs"]
 mod imm_case;
 use imm_case::{Walk, design, stroke};
+#[path = "../benches/support/n8_case.rs"]
+mod n8_case;
 #[path = "../benches/support/tick_case.rs"]
 mod tick_case;
+use n8_case::n8_problem;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -102,19 +104,4 @@ fn main() {
         steps += u32::from(sol.expect("solvable").diagnostics.refinement_steps);
     }
     println!("{mode}: {reps} solves, {steps} refinement steps kept");
-}
-
-/// The problem of `riccati/n8_f64` (`benches/riccati.rs`): a deterministic pseudo-random
-/// stabilisable LQR problem, `N = 8`, two inputs.
-#[allow(clippy::type_complexity)]
-fn n8_problem() -> (SMatrix<f64, 8, 8>, SMatrix<f64, 8, 8>, SMatrix<f64, 8, 8>) {
-    let mut seed = 12345u64;
-    let mut rnd = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    };
-    let a8 = SMatrix::<f64, 8, 8>::from_fn(|_, _| rnd());
-    let b8 = SMatrix::<f64, 8, 2>::from_fn(|_, _| rnd());
-    let s8 = lqr_quadratic(&b8, &SMatrix::<f64, 2, 2>::identity()).expect("R is positive definite");
-    (a8, s8, SMatrix::<f64, 8, 8>::identity())
 }
