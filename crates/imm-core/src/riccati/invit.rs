@@ -41,7 +41,7 @@
 //! `scripts/profile_riccati.sh`): on the IMM design the basis costs 3.5k instructions
 //! (including 1.4k for mapping it back by the reflectors) instead of 12.7k for three Francis
 //! sweeps and the back-substitution, every eigenvalue by the recurrence, and its `X` agrees
-//! with the Schur form's to 1e-14 before refinement; the cold solve went 36.1k -> 20.2k with
+//! with the Schur form's to 1.5e-14 before refinement; the cold solve went 36.1k -> 20.2k with
 //! the other changes of that round (`riccati/n4_f64` 3.65-3.71 -> 1.91-1.97 us, same day). On
 //! the `N = 8` problem of `riccati/n8_f64`: 206k -> 153k instructions per solve, 19.1 ->
 //! 14.4 us.
@@ -517,10 +517,9 @@ mod tests {
     }
 
     /// The IMM design (scaled states, eq. (25) at rho = 15, three operating points): the trial
-    /// basis is taken, and it gives the Schur form's eigenvalues to rounding (against the
-    /// largest; the smallest differ by up to 1e-11 relative, where the Schur form's normwise
-    /// deflation rounds at `eps ||H||`) and its `X` to the eigenvector conditioning (before
-    /// refinement: both then refine to the same `X`, `tests/riccati_fixtures.rs`).
+    /// basis is taken, and before any refinement it gives the Schur form's eigenvalues to
+    /// rounding against the largest (measured 2e-16 to 3e-16) and its `X` to 1e-13 (measured
+    /// 1.2e-15 to 1.5e-14; both then refine to the same `X`, `tests/riccati_fixtures.rs`).
     #[test]
     fn imm_design_takes_the_inverse_iteration_basis() {
         let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();
@@ -531,7 +530,7 @@ mod tests {
             let s = hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
             let (taken, dx, de) = compare(&lin.a, &s, &q).unwrap();
             std::println!("IMM at {x:?}: X differs by {dx:.1e}, eigenvalues by {de:.1e}");
-            assert!(taken && dx <= 1e-10 && de <= 1e-13, "{taken} {dx:e} {de:e}");
+            assert!(taken && dx <= 1e-13 && de <= 1e-15, "{taken} {dx:e} {de:e}");
         }
     }
 
