@@ -14,3 +14,9 @@
 pub use imm_core as core;
 #[cfg(feature = "sim")]
 pub use imm_sim as sim;
+
+/// The README's Rust example, compiled and run as a doctest (`cargo test --doc -p imm-control`)
+/// so that the code a newcomer copies from the README keeps building and passing.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
