@@ -13,8 +13,10 @@ exactly that equation.
 Outputs:
   fixtures.json  - cases {name, group, n, a, s, q, x_ref, x_scipy, cond, tol_f64, tol_f32}
                    and min_rho problems {name, a, b, q, r, nmat, rho_star, bound}
-  carex.json     - CAREX 1.3 and 1.4 copied from ../shared/carex/carex_slicot_dat.json
-                   (SLICOT benchmark data, BSD-3-Clause)
+  carex.json     - CAREX 1.3 and 1.4 (every example with n <= 8) copied from
+                   carex_slicot_dat.json next to this script (SLICOT BB01AD benchmark data,
+                   CAREX, BSD-3-Clause; see tests/data/riccati/README.md for where that copy
+                   came from)
 """
 import json
 import os
@@ -127,7 +129,7 @@ for n in range(1, 9):
     s = 2 * b @ b.T - 0.05 * np.eye(n)
     add("rand_hinf_n%d" % n, "random", a, s, q)
 
-# 2. the IMM plant (model.md sections 1-3, 6)
+# 2. the IMM plant (docs/model.md sections 1-3, 6)
 P = dict(kv=100.0, td=0.005, beta=1.6e9, vg=3.9e-3, a1=3.1e-3, dp=6.0e-6, ct=2.07e-13, bp=3.0e3, k=0.0,
          mt=50.0)
 
@@ -163,7 +165,7 @@ for k, op in enumerate(OPS):
             add("imm_si_op%d_rho%g" % (k, rho), "imm_si", a, T @ Ss @ T, Ti @ QS @ Ti)
     # LQR in scaled states
     add("imm_scaled_op%d_lqr" % k, "imm_scaled", As, (2 / R_PAPER) * Bs @ Bs.T, QS)
-# SI with Q = I (the useless but legal design of model.md section 6), rho = 2e6 > rho* ~ 9.7e5
+# SI with Q = I (the useless but legal design of docs/model.md section 6), rho = 2e6 > rho* ~ 9.7e5
 a, b = imm_jac(*OPS[0])
 add("imm_si_qI_rho2e6", "imm_si_hard", a, (2 / R_PAPER) * b @ b.T - np.eye(4) / 2e6 ** 2, np.eye(4))
 
@@ -235,7 +237,7 @@ print("rho* rand", rs)
 with open(os.path.join(HERE, "fixtures.json"), "w") as f:
     json.dump(dict(cases=cases, min_rho=rho_cases), f, indent=0)
 
-src = os.path.join(HERE, "..", "..", "..", "..", "shared", "carex", "carex_slicot_dat.json")
+src = os.path.join(HERE, "carex_slicot_dat.json")
 with open(src) as f:
     carex = [e for e in json.load(f) if e["n"] <= 8]
 with open(os.path.join(HERE, "carex.json"), "w") as f:

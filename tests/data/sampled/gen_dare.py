@@ -45,7 +45,7 @@ def case(name, a, b, ts, q, r):
 
 
 def imm_scaled():
-    # model.md sections 2-3 at y = 0.05 m, v = 0.1 m/s (steady state), scaled by T
+    # docs/model.md sections 2-3 at y = 0.05 m, v = 0.1 m/s (steady state), scaled by T
     kv, td, be, vg, a1, dp, ct, bp, kk, mt, fl = 100, 0.005, 1.6e9, 3.9e-3, 3.1e-3, 6e-6, 2.07e-13, 3e3, 0.0, 50.0, 9.3e3
     y, v = 0.05, 0.1
     x2 = (bp * v + kk * y + fl) / a1
