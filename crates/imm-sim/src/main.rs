@@ -1,7 +1,7 @@
 //! `imm-sim`: reproduce the paper, run scenarios with MCAP logs, Monte Carlo sweeps, plots.
 
 use clap::{Parser, Subcommand};
-use imm_sim::log::LogOptions;
+use imm_sim::log::{LogOptions, RecoveryReport, recover, recovered_path};
 use imm_sim::run::{format_paper, run_paper, run_scenario};
 use imm_sim::scenario::{self, Scenario};
 use imm_sim::shipped::{SHIPPED, shipped};
@@ -62,7 +62,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Plot an MCAP log: velocity tracking, control input, the four states (PNG or SVG).
+    /// Plot an MCAP log: velocity tracking, control input, the four states (PNG or SVG). An
+    /// unfinished log (a killed run's `.partial`) is plotted up to its last intact chunk.
     Plot {
         /// The MCAP log.
         file: PathBuf,
@@ -74,6 +75,18 @@ enum Command {
     /// load steps, bulk-modulus mismatch, sensor noise and ts = 1 ms, with ZOH margins.
     Robustness {
         /// Print one JSON object instead of the tables.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Recover an unfinished or damaged MCAP log (e.g. the `.partial` file of a killed run):
+    /// write a finished, indexed copy with every message up to the last intact chunk.
+    Recover {
+        /// The damaged log.
+        file: PathBuf,
+        /// Output file (default: the input's name without `.partial`).
+        #[arg(short = 'o', long = "out")]
+        out: Option<PathBuf>,
+        /// Print the report as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -94,6 +107,35 @@ fn load_scenario(s: &str) -> Result<Scenario, String> {
 
 fn fmt4(v: &[f64; 4]) -> String {
     format!("[{:.4e}, {:.4e}, {:.4e}, {:.4e}]", v[0], v[1], v[2], v[3])
+}
+
+fn print_recovery(r: &RecoveryReport, out: &Path) {
+    println!("recovered {} -> {}", r.input.display(), out.display());
+    println!("  messages        {} in {} chunks", r.messages, r.chunks);
+    for (topic, n) in &r.messages_per_channel {
+        println!("    {topic:<14} {n}");
+    }
+    match (r.first_log_time_ns, r.last_log_time_ns) {
+        (Some(a), Some(b)) => println!(
+            "  log time        {:.6} s .. {:.6} s ({:.6} s of simulated time)",
+            a as f64 * 1e-9,
+            b as f64 * 1e-9,
+            r.duration_s()
+        ),
+        _ => println!("  log time        none (no messages)"),
+    }
+    println!(
+        "  records         {} schemas, {} channels, {} metadata, {} attachments",
+        r.schemas, r.channels, r.metadata, r.attachments
+    );
+    println!(
+        "  bytes           kept {} of {} ({} dropped); wrote {}",
+        r.bytes_kept,
+        r.input_bytes,
+        r.bytes_dropped(),
+        r.output_bytes.unwrap_or(0)
+    );
+    println!("  stopped         {}", r.stop);
 }
 
 fn real_main() -> Result<(), String> {
@@ -185,8 +227,25 @@ fn real_main() -> Result<(), String> {
             }
         }
         Command::Plot { file, out } => {
-            imm_sim::plot::plot_mcap(&file, &out).map_err(|e| e.to_string())?;
+            let recovered = imm_sim::plot::plot_log(&file, &out).map_err(|e| e.to_string())?;
+            if let Some(r) = recovered {
+                eprintln!("imm-sim: {} is not a finished log; recovered: {r}", file.display());
+            }
             println!("wrote {}", out.display());
+        }
+        Command::Recover { file, out, json } => {
+            let out = match out {
+                Some(o) => o,
+                None => recovered_path(&file).ok_or_else(|| {
+                    format!("{}: the name does not end with .partial; give -o", file.display())
+                })?,
+            };
+            let r = recover(&file, &out).map_err(|e| e.to_string())?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?);
+            } else {
+                print_recovery(&r, &out);
+            }
         }
         Command::List => {
             for (name, text) in SHIPPED {

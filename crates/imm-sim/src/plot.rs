@@ -15,7 +15,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::TickRecord;
-use crate::log::{LogContents, LogError, read_log, schema};
+use crate::log::{LogContents, LogError, RecoveryReport, read_log, read_log_recovering, schema};
 
 /// The embedded font (DejaVu Sans, Bitstream Vera licence: see `assets/fonts/LICENSE-DejaVu.txt`).
 static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
@@ -192,15 +192,31 @@ pub fn plot_run(records: &[TickRecord], out: &Path) -> Result<(), PlotError> {
 }
 
 /// Reads the finished MCAP log `mcap_path` and plots it into `out` (`.png` or `.svg`), titled
-/// with the log's `scenario` metadata entry when there is one.
+/// with the log's `scenario` metadata entry when there is one. Refuses an unfinished log; see
+/// [`plot_log`] for one that recovers.
 pub fn plot_mcap(mcap_path: &Path, out: &Path) -> Result<(), PlotError> {
     let log = read_log(mcap_path)?;
+    plot_contents(&log, mcap_path, out)
+}
+
+/// Like [`plot_mcap`], but reads through the recovery scanner
+/// ([`crate::log::read_log_recovering`]), so an unfinished log (the `.partial` file of a killed
+/// run, a truncated copy) is plotted up to its last intact record. Returns the
+/// [`RecoveryReport`] when the log was not finished (what was kept, why the scan stopped),
+/// `None` for a finished log. `imm-sim plot` runs this.
+pub fn plot_log(mcap_path: &Path, out: &Path) -> Result<Option<RecoveryReport>, PlotError> {
+    let (log, report) = read_log_recovering(mcap_path)?;
+    plot_contents(&log, mcap_path, out)?;
+    Ok(if report.stop.is_finished() { None } else { Some(report) })
+}
+
+fn plot_contents(log: &LogContents, mcap_path: &Path, out: &Path) -> Result<(), PlotError> {
     let title = log
         .metadata_named(crate::log::METADATA_NAME)
         .and_then(|m| m.get("scenario_name").or_else(|| m.get("scenario")))
         .map(|s| s.lines().next().unwrap_or("").to_owned())
         .unwrap_or_else(|| mcap_path.display().to_string());
-    plot_series(&RunSeries::from_log(&log), &title, out)
+    plot_series(&RunSeries::from_log(log), &title, out)
 }
 
 /// Draws the six-panel figure of `series` into `out`: written as a temporary file next to

@@ -176,20 +176,22 @@ fn dropped_logger_leaves_a_recoverable_partial_file() {
     let partial = partial_path(&path);
     assert!(partial.exists());
 
-    // Not a finished file: the strict reader and the mcap crate's summary reader refuse it.
-    assert!(read_log(&partial).is_err());
+    // Not a finished file: no summary. But the flush-point trailer makes it a valid MCAP file
+    // that readers read linearly, with exactly the ticks logged before the last flush.
     let bytes = std::fs::read(&partial).unwrap();
-    assert!(mcap::Summary::read(&bytes).is_err() || mcap::Summary::read(&bytes).unwrap().is_none());
+    assert!(mcap::Summary::read(&bytes).unwrap().is_none());
+    let strict = read_log(&partial).unwrap();
+    assert!(!strict.complete);
+    assert_eq!(strict.messages.len(), 4 * flushed);
+    let streamed =
+        mcap::MessageStream::new(&bytes).unwrap().collect::<Result<Vec<_>, _>>().unwrap().len();
+    assert_eq!(streamed, 4 * flushed);
 
     let c = recover_log(&partial).unwrap();
     assert!(!c.complete && c.damage.is_some());
     assert_eq!(c.metadata_named(METADATA_NAME).unwrap()["param.mt"], "60");
-    assert!(
-        c.messages.len() >= 4 * flushed,
-        "recovered {} messages, {} were flushed",
-        c.messages.len(),
-        4 * flushed
-    );
+    assert_eq!(c.messages.len(), 4 * flushed, "exactly the flushed ticks");
+    assert_eq!(c.messages, strict.messages);
     let msgs: Vec<_> = c.messages.into_iter().map(|m| (m.channel, m.log_time, m.value)).collect();
     assert_prefix(&msgs, &recs);
 }
@@ -209,7 +211,7 @@ fn killed_run_copies_and_truncations_recover_up_to_the_last_flush() {
     log.finish().unwrap();
     let c = recover_log(&killed).unwrap();
     assert!(!c.complete);
-    assert!(c.messages.len() >= 4 * flushed);
+    assert_eq!(c.messages.len(), 4 * flushed);
     let msgs: Vec<_> = c.messages.into_iter().map(|m| (m.channel, m.log_time, m.value)).collect();
     assert_prefix(&msgs, &recs);
 

@@ -54,6 +54,14 @@ pub enum LogError {
         /// The JSON error.
         source: serde_json::Error,
     },
+    /// The file does not start with the MCAP magic (it has `bytes` bytes in all), so there is
+    /// nothing to recover.
+    NotMcap {
+        /// The file concerned.
+        path: PathBuf,
+        /// Its size \[bytes\].
+        bytes: u64,
+    },
     /// A message refers to a channel id that no Channel record declared.
     UnknownChannel {
         /// The channel id.
@@ -88,6 +96,11 @@ impl fmt::Display for LogError {
             LogError::Decode { channel, path, source } => write!(
                 f,
                 "MCAP log {}: message on channel {channel} is not valid JSON: {source}",
+                path.display()
+            ),
+            LogError::NotMcap { path, bytes } => write!(
+                f,
+                "MCAP log {}: not an MCAP file ({bytes} bytes, no MCAP magic at the start)",
                 path.display()
             ),
             LogError::UnknownChannel { id, path } => {

@@ -7,18 +7,24 @@
 //! - The file is written as `<path>.partial` and renamed to `<path>` by
 //!   [`McapLogger::finish`]; a logger dropped without `finish` (a panic, an error) leaves the
 //!   `.partial` file unfinalised, exactly like a killed process would.
-//! - [`read_log`] reads a complete file; [`recover_log`] streams a truncated one and returns
-//!   every message before the damage.
+//!   The logger never leaves a length placeholder in the file: a killed run leaves complete
+//!   chunks up to its last flush (see [`McapLogger`] for exactly what).
+//! - [`read_log`] reads a complete file; [`recover_log`] reads a truncated one and returns
+//!   every message of the intact records before the damage; [`recover`] (the CLI's
+//!   `imm-sim recover`) writes those into a finished, indexed MCAP file and returns a
+//!   [`RecoveryReport`].
 
 mod error;
 mod reader;
+mod recover;
 pub mod schema;
 pub mod synthetic;
 mod writer;
 
 pub use error::LogError;
-pub use reader::{LogContents, LoggedMessage, read_log, recover_log};
+pub use reader::{LogContents, LoggedMessage, read_log, read_log_recovering, recover_log};
+pub use recover::{MAX_RECORD_BYTES, RecoveryReport, StopReason, recover, recovered_path, scan};
 pub use writer::{
-    CRATE_VERSION_KEY, LogCompression, LogOptions, LogSummary, METADATA_NAME, McapLogger,
-    partial_path, time_to_ns,
+    CRATE_VERSION_KEY, FLUSH_POINT_TRAILER, FlushPointStream, LogCompression, LogOptions,
+    LogSummary, MAX_PENDING_BYTES, METADATA_NAME, McapLogger, partial_path, time_to_ns,
 };

@@ -1,4 +1,5 @@
-//! Reading MCAP logs back: whole files ([`read_log`]) and truncated ones ([`recover_log`]).
+//! Reading MCAP logs back: whole files ([`read_log`]) and truncated ones ([`recover_log`],
+//! [`read_log_recovering`], through the scanner of [`super::recover`]).
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -6,9 +7,13 @@ use std::io::Read;
 use std::path::Path;
 
 use mcap::records::Record;
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::LogError;
+use super::recover::{MAX_RECORD_BYTES, RecoveryReport, scan};
+
+/// Largest single read of [`read_log`] \[bytes\].
+const READ_BYTES: usize = 1 << 20;
 
 /// One message of a log, decoded from JSON.
 #[derive(Clone, Debug, PartialEq)]
@@ -32,9 +37,12 @@ pub struct LogContents {
     pub messages: Vec<LoggedMessage>,
     /// Metadata records: (name, key/value map).
     pub metadata: Vec<(String, BTreeMap<String, String>)>,
-    /// `true` if the file ended with the MCAP end magic (a finished log).
+    /// `true` for a finished log: its Footer points at a summary section (what
+    /// [`super::McapLogger::finish`] writes); `false` for an unfinished log, including a
+    /// `.partial` file that ends with the logger's flush-point trailer.
     pub complete: bool,
-    /// For an incomplete file read by [`recover_log`]: where the reader stopped and why.
+    /// For an unfinished file read by [`recover_log`]: where the reader stopped and why (the
+    /// [`super::StopReason`] as text).
     pub damage: Option<String>,
 }
 
@@ -59,62 +67,107 @@ impl LogContents {
     }
 }
 
-/// Reads a finished log: every message, decoded, and the metadata. Fails (naming the file) on
-/// a truncated or damaged file; use [`recover_log`] for those.
+/// Reads a structurally complete log: every message, decoded, and the metadata. Fails (naming
+/// the file) on a truncated or damaged file; use [`recover_log`] for those. A `.partial` file
+/// that ends with the logger's flush-point trailer reads, with `complete == false`.
 pub fn read_log(path: &Path) -> Result<LogContents, LogError> {
-    stream(path, true)
+    stream(path)
 }
 
-/// Streams a possibly truncated log (e.g. the `.partial` file of a killed run) with the `mcap`
-/// crate's linear reader and returns every message before the first damage; `damage` says where
-/// it stopped. A finished file reads as with [`read_log`].
+/// Reads a possibly truncated or damaged log (e.g. the `.partial` file of a killed run): every
+/// message of the intact records before the first damage, decoded, and the metadata; `damage`
+/// says where and why it stopped. A finished file reads as with [`read_log`].
 pub fn recover_log(path: &Path) -> Result<LogContents, LogError> {
-    stream(path, false)
+    read_log_recovering(path).map(|(c, _)| c)
 }
 
-fn stream(path: &Path, strict: bool) -> Result<LogContents, LogError> {
+/// [`recover_log`] with the [`RecoveryReport`] of the scan (what was kept, why it stopped);
+/// the reading path of `imm-sim plot`.
+///
+/// # Errors
+/// [`LogError::NotMcap`] without MCAP magic, [`LogError::Io`] if reading fails,
+/// [`LogError::Decode`] for a kept message on a `json` channel that is not valid JSON.
+pub fn read_log_recovering(path: &Path) -> Result<(LogContents, RecoveryReport), LogError> {
+    let mut channels: HashMap<u16, (String, bool)> = HashMap::new();
+    let mut out = LogContents::default();
+    let report = scan(path, &mut |rec| {
+        match rec {
+            Record::Channel(ch) => {
+                channels.insert(ch.id, (ch.topic.clone(), ch.message_encoding == "json"));
+            }
+            Record::Message { header, data } => {
+                // The scan hands over only messages on declared channels.
+                let Some((topic, json)) = channels.get(&header.channel_id) else {
+                    return Err(LogError::UnknownChannel {
+                        id: header.channel_id,
+                        path: path.to_owned(),
+                    });
+                };
+                let value = if *json {
+                    serde_json::from_slice(data).map_err(|source| LogError::Decode {
+                        channel: topic.clone(),
+                        path: path.to_owned(),
+                        source,
+                    })?
+                } else {
+                    serde_json::Value::Null
+                };
+                out.messages.push(LoggedMessage {
+                    channel: topic.clone(),
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    sequence: header.sequence,
+                    value,
+                });
+            }
+            Record::Metadata(m) => out.metadata.push((m.name.clone(), m.metadata.clone())),
+            _ => {}
+        }
+        Ok(())
+    })?;
+    out.complete = report.stop.is_finished();
+    if !out.complete {
+        out.damage = Some(format!("stopped after {} messages: {}", report.messages, report.stop));
+    }
+    Ok((out, report))
+}
+
+fn stream(path: &Path) -> Result<LogContents, LogError> {
     let mut file = File::open(path).map_err(|source| LogError::Io {
         what: "open",
         path: path.to_owned(),
         source,
     })?;
-    let mut reader = LinearReader::new();
+    // The length limit and the bounded read size keep a garbled length from allocating.
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES as usize),
+    );
     let mut channels: HashMap<u16, (String, bool)> = HashMap::new();
     let mut out = LogContents::default();
-    let mut saw_footer = false;
+    let mut finished = false;
     let mcap_err = |what: &str, source| LogError::Mcap {
         what: what.to_owned(),
         path: path.to_owned(),
         source,
     };
     while let Some(event) = reader.next_event() {
-        let event = match event {
-            Ok(e) => e,
-            Err(e) if strict => return Err(mcap_err("reading", e)),
-            Err(e) => {
-                out.damage = Some(format!("stopped after {} messages: {e}", out.messages.len()));
-                break;
-            }
-        };
+        let event = event.map_err(|e| mcap_err("reading", e))?;
         match event {
             LinearReadEvent::ReadRequest(n) => {
-                let got = file.read(reader.insert(n)).map_err(|source| LogError::Io {
-                    what: "read",
-                    path: path.to_owned(),
-                    source,
+                let got = file.read(reader.insert(n.min(READ_BYTES))).map_err(|source| {
+                    LogError::Io { what: "read", path: path.to_owned(), source }
                 })?;
                 reader.notify_read(got);
             }
             LinearReadEvent::Record { opcode, data } => {
-                let record = match mcap::parse_record(opcode, data) {
-                    Ok(r) => r,
-                    Err(e) if strict => return Err(mcap_err("parsing a record", e)),
-                    Err(e) => {
-                        out.damage =
-                            Some(format!("bad record after {} messages: {e}", out.messages.len()));
-                        break;
-                    }
-                };
+                // Only the records used below are parsed (the parser can panic on a garbled
+                // Attachment record, which is not used).
+                use mcap::records::op;
+                if !matches!(opcode, op::CHANNEL | op::MESSAGE | op::METADATA | op::FOOTER) {
+                    continue;
+                }
+                let record = mcap::parse_record(opcode, data)
+                    .map_err(|e| mcap_err("parsing a record", e))?;
                 match record {
                     Record::Channel(ch) => {
                         let json = ch.message_encoding == "json";
@@ -145,12 +198,12 @@ fn stream(path: &Path, strict: bool) -> Result<LogContents, LogError> {
                         });
                     }
                     Record::Metadata(m) => out.metadata.push((m.name, m.metadata)),
-                    Record::Footer(_) => saw_footer = true,
+                    Record::Footer(f) => finished = f.summary_start != 0,
                     _ => {}
                 }
             }
         }
     }
-    out.complete = saw_footer && out.damage.is_none();
+    out.complete = finished;
     Ok(out)
 }

@@ -19,7 +19,7 @@ pub fn synthetic_tick(i: usize, dt: f64) -> TickRecord {
     let u_ff = 5.0 * w + 2.0;
     let u_unsat = u_ff + 3.0 * c;
     let saturated = u_unsat.abs() > 9.0;
-    let solved = i % 10 == 0;
+    let solved = i.is_multiple_of(10);
     TickRecord {
         t,
         x,
@@ -34,7 +34,7 @@ pub fn synthetic_tick(i: usize, dt: f64) -> TickRecord {
         riccati_min_eig: if solved { 3.0e-4 + 1e-5 * w } else { f64::NAN },
         status: STATUSES[i % STATUSES.len()],
         load_force: if t < 1.0 { 1.0e4 } else { 1.5e4 },
-        load_estimate: if i % 3 == 0 { f64::NAN } else { 40.0 * c },
+        load_estimate: if i.is_multiple_of(3) { f64::NAN } else { 40.0 * c },
     }
 }
 
