@@ -5,20 +5,28 @@
 //! `create_exception!` cannot express). A [`Fail`] names the class and carries the message and
 //! the attributes; [`Fail::into_pyerr`] instantiates the class when the error reaches Python.
 
-use imm_core::RiccatiError;
+use imm_core::RiccatiError as CoreError;
 use imm_core::control::DesignError;
 use imm_core::plant::ParameterError;
-use imm_sim::riccati_dyn::DynRiccatiError;
+use imm_riccati::{Error as RiccatiError, Parameter};
 use imm_sim::scenario::ScenarioError;
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
-/// A failure on its way to Python: the exception class (by name, in `imm_control._errors`,
-/// or the built-ins `ValueError` / `TypeError`), the message and extra attributes.
+/// The Python class of a [`Fail`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PyClass {
+    /// The built-in `ValueError` (a wrong shape or value of an argument).
+    Value,
+    /// A class of `imm_control._errors`, by its name there.
+    Imm(&'static str),
+}
+
+/// A failure on its way to Python: the exception class, the message and extra attributes.
 #[derive(Clone, Debug)]
 pub struct Fail {
-    /// Class name in `imm_control._errors`, or `ValueError` / `TypeError`.
-    pub class: &'static str,
+    /// The class.
+    pub class: PyClass,
     /// The message.
     pub message: String,
     /// Extra string attributes set on the exception instance (e.g. `field`, `kind`).
@@ -26,9 +34,9 @@ pub struct Fail {
 }
 
 impl Fail {
-    /// A failure of class `class` with `message`.
+    /// A failure of the class `class` of `imm_control._errors` with `message`.
     pub fn new(class: &'static str, message: impl Into<String>) -> Self {
-        Self { class, message: message.into(), attrs: Vec::new() }
+        Self { class: PyClass::Imm(class), message: message.into(), attrs: Vec::new() }
     }
 
     /// Adds an attribute.
@@ -39,19 +47,18 @@ impl Fail {
 
     /// A `ValueError` (wrong shape or value of an argument).
     pub fn value(message: impl Into<String>) -> Self {
-        Self::new("ValueError", message)
+        Self { class: PyClass::Value, message: message.into(), attrs: Vec::new() }
     }
 
     /// Creates the Python exception.
     pub fn into_pyerr(self, py: Python<'_>) -> PyErr {
-        match self.class {
-            "ValueError" => return PyValueError::new_err(self.message),
-            "TypeError" => return PyTypeError::new_err(self.message),
-            _ => {}
-        }
+        let name = match self.class {
+            PyClass::Value => return PyValueError::new_err(self.message),
+            PyClass::Imm(name) => name,
+        };
         let build = || -> PyResult<PyErr> {
             let module = py.import("imm_control._errors")?;
-            let cls = module.getattr(self.class)?;
+            let cls = module.getattr(name)?;
             let inst = cls.call1((self.message.clone(),))?;
             for (k, v) in &self.attrs {
                 inst.setattr(*k, v.as_str())?;
@@ -61,8 +68,8 @@ impl Fail {
         match build() {
             Ok(e) => e,
             Err(e) => PyRuntimeError::new_err(format!(
-                "{} (and the exception class {} could not be created: {e})",
-                self.message, self.class
+                "{} (and the exception class {name} could not be created: {e})",
+                self.message
             )),
         }
     }
@@ -83,75 +90,73 @@ impl<T> IntoPy<T> for Res<T> {
     }
 }
 
-/// `true` for errors that describe the input rather than a numerical failure (no other
-/// solver will do better on them).
-pub fn is_input_error(e: &RiccatiError) -> bool {
-    matches!(
-        e,
-        RiccatiError::NonFinite
-            | RiccatiError::QNotSymmetric
-            | RiccatiError::SNotSymmetric
-            | RiccatiError::XNotSymmetric
-            | RiccatiError::RNotPositiveDefinite
-            | RiccatiError::InvalidRho
-            | RiccatiError::InvalidOptions
-    )
-}
-
-/// The Python class and the variant name of a core [`RiccatiError`].
-pub fn riccati(e: &RiccatiError) -> Fail {
-    let (class, kind) = match e {
-        RiccatiError::NonFinite => ("NonFiniteError", "NonFinite"),
-        RiccatiError::UnsupportedDimension => ("RiccatiError", "UnsupportedDimension"),
-        RiccatiError::InvalidOptions => ("RiccatiError", "InvalidOptions"),
-        RiccatiError::QNotSymmetric => ("NotSymmetricError", "QNotSymmetric"),
-        RiccatiError::SNotSymmetric => ("NotSymmetricError", "SNotSymmetric"),
-        RiccatiError::XNotSymmetric => ("NotSymmetricError", "XNotSymmetric"),
-        RiccatiError::ImaginaryAxisEigenvalues => {
-            ("ImaginaryAxisError", "ImaginaryAxisEigenvalues")
-        }
-        RiccatiError::StableCount { .. } => ("StableCountError", "StableCount"),
-        RiccatiError::SingularX1 => ("SingularX1Error", "SingularX1"),
-        RiccatiError::SchurNotConverged => ("NotConvergedError", "SchurNotConverged"),
-        RiccatiError::NotStabilizing => ("NotStabilizingError", "NotStabilizing"),
-        RiccatiError::NotPositiveDefinite => ("NotPositiveDefiniteError", "NotPositiveDefinite"),
-        RiccatiError::ResidualTooLarge => ("ResidualTooLargeError", "ResidualTooLarge"),
-        RiccatiError::RNotPositiveDefinite => ("RNotPositiveDefiniteError", "RNotPositiveDefinite"),
-        RiccatiError::InvalidRho => ("InvalidRhoError", "InvalidRho"),
-        RiccatiError::RhoNotBracketed => ("RhoNotBracketedError", "RhoNotBracketed"),
+/// The Python class and the variant name (`kind`) of a core [`CoreError`].
+fn core_class(e: &CoreError) -> (&'static str, &'static str) {
+    match e {
+        CoreError::NonFinite => ("NonFiniteError", "NonFinite"),
+        CoreError::UnsupportedDimension => ("RiccatiError", "UnsupportedDimension"),
+        CoreError::InvalidOptions => ("RiccatiError", "InvalidOptions"),
+        CoreError::QNotSymmetric => ("NotSymmetricError", "QNotSymmetric"),
+        CoreError::SNotSymmetric => ("NotSymmetricError", "SNotSymmetric"),
+        CoreError::XNotSymmetric => ("NotSymmetricError", "XNotSymmetric"),
+        CoreError::ImaginaryAxisEigenvalues => ("ImaginaryAxisError", "ImaginaryAxisEigenvalues"),
+        CoreError::StableCount { .. } => ("StableCountError", "StableCount"),
+        CoreError::SingularX1 => ("SingularX1Error", "SingularX1"),
+        CoreError::SchurNotConverged => ("NotConvergedError", "SchurNotConverged"),
+        CoreError::NotStabilizing => ("NotStabilizingError", "NotStabilizing"),
+        CoreError::NotPositiveDefinite => ("NotPositiveDefiniteError", "NotPositiveDefinite"),
+        CoreError::ResidualTooLarge => ("ResidualTooLargeError", "ResidualTooLarge"),
+        CoreError::RNotPositiveDefinite => ("RNotPositiveDefiniteError", "RNotPositiveDefinite"),
+        CoreError::InvalidRho => ("InvalidRhoError", "InvalidRho"),
+        CoreError::RhoNotBracketed => ("RhoNotBracketedError", "RhoNotBracketed"),
         _ => ("RiccatiError", "Other"),
-    };
-    Fail::new(class, e.to_string()).with("kind", kind)
+    }
 }
 
-/// The Python class and the variant name of a faer-path [`DynRiccatiError`].
-pub fn riccati_dyn(e: &DynRiccatiError) -> Fail {
+/// An [`imm_riccati::Error`](RiccatiError) as its Python class, with `kind` (the variant
+/// name) and, for an error about one argument, `field` (its name). Shape errors are
+/// `ValueError`s, as scipy raises them.
+pub fn riccati(e: &RiccatiError) -> Fail {
+    use RiccatiError as E;
     let (class, kind) = match e {
-        DynRiccatiError::Empty => ("ValueError", "Empty"),
-        DynRiccatiError::NotSquare { .. } => ("ValueError", "NotSquare"),
-        DynRiccatiError::ShapeMismatch { .. } => ("ValueError", "ShapeMismatch"),
-        DynRiccatiError::NonFinite { .. } => ("NonFiniteError", "NonFinite"),
-        DynRiccatiError::MagnitudeOutOfRange { .. } => ("MagnitudeError", "MagnitudeOutOfRange"),
-        DynRiccatiError::NotSymmetric { .. } => ("NotSymmetricError", "NotSymmetric"),
-        DynRiccatiError::NotPositiveDefinite { .. } => {
-            ("RNotPositiveDefiniteError", "NotPositiveDefinite")
+        E::Empty | E::NotSquare { .. } | E::ShapeMismatch { .. } | E::ColumnsMismatch { .. } => {
+            return Fail::value(e.to_string());
         }
-        DynRiccatiError::InvalidParameter => ("InvalidRhoError", "InvalidParameter"),
-        DynRiccatiError::NotConverged => ("NotConvergedError", "NotConverged"),
-        DynRiccatiError::ImaginaryAxisEigenvalue { .. } => {
-            ("ImaginaryAxisError", "ImaginaryAxisEigenvalue")
+        E::NonFinite { .. } => ("NonFiniteError", "NonFinite"),
+        E::MagnitudeOutOfRange { .. } => ("MagnitudeError", "MagnitudeOutOfRange"),
+        E::NotSymmetric { .. } => ("NotSymmetricError", "NotSymmetric"),
+        E::SingularR => ("SingularRError", "SingularR"),
+        E::InvalidParameter { which: Parameter::R } => {
+            ("RNotPositiveDefiniteError", "RNotPositiveDefinite")
         }
-        DynRiccatiError::WrongStableCount { .. } => ("StableCountError", "WrongStableCount"),
-        DynRiccatiError::X1Singular { .. } => ("SingularX1Error", "X1Singular"),
-        DynRiccatiError::NonFiniteResult => ("NonFiniteError", "NonFiniteResult"),
-        DynRiccatiError::NotStabilising { .. } => ("NotStabilizingError", "NotStabilising"),
-        DynRiccatiError::ResidualTooLarge { .. } => ("ResidualTooLargeError", "ResidualTooLarge"),
-        DynRiccatiError::NotPositiveSemidefinite { .. } => {
+        E::InvalidParameter { .. } => ("InvalidRhoError", "InvalidRho"),
+        E::QuadraticOverflow { .. } => ("NonFiniteError", "NonFinite"),
+        E::NotConverged => ("NotConvergedError", "NotConverged"),
+        E::ImaginaryAxisEigenvalue { .. } => ("ImaginaryAxisError", "ImaginaryAxisEigenvalue"),
+        E::WrongStableCount { .. } => ("StableCountError", "WrongStableCount"),
+        E::X1Singular { .. } => ("SingularX1Error", "X1Singular"),
+        E::NonFiniteResult => ("NonFiniteError", "NonFiniteResult"),
+        E::NotStabilising { .. } => ("NotStabilizingError", "NotStabilising"),
+        E::ResidualTooLarge { .. } | E::ResidualAfterRefinement { .. } => {
+            ("ResidualTooLargeError", "ResidualTooLarge")
+        }
+        E::NotPositiveSemidefinite { .. } | E::RhoAtOrBelowCritical { .. } => {
             ("NotPositiveDefiniteError", "NotPositiveSemidefinite")
         }
+        E::SingularNewtonLimit { .. } => ("ImaginaryAxisError", "ImaginaryAxisEigenvalues"),
+        E::RhoNotBracketed => ("RhoNotBracketedError", "RhoNotBracketed"),
+        E::Core(c) | E::BothFailed { core: c, .. } => core_class(c),
         _ => ("RiccatiError", "Other"),
     };
-    Fail::new(class, e.to_string()).with("kind", kind)
+    let fail = Fail::new(class, e.to_string()).with("kind", kind);
+    let field = match e {
+        E::InvalidParameter { which } => Some(which.name()),
+        _ => e.operand().map(|o| o.name()),
+    };
+    match field {
+        Some(f) => fail.with("field", f),
+        None => fail,
+    }
 }
 
 /// A [`ParameterError`] as `ParameterError` with its `field`.

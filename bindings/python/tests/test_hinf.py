@@ -63,7 +63,7 @@ def test_hinf_below_rho_star_raises() -> None:
 
 
 def test_imm_design_rho_star_is_ten() -> None:
-    """The paper's design at the default operating point has rho* = 10.0 (model.md)."""
+    """The paper's design at the default operating point has rho* = 10.0 (docs/model.md section 6)."""
     t = ic.RobustTracker()
     h = t.design_solution
     assert h.shape == (4, 4) and np.all(np.linalg.eigvalsh(h) > 0)

@@ -128,13 +128,8 @@ def test_diagnostics_content() -> None:
 
 
 def _carex_file() -> Path:
-    for p in (
-        ROOT / "crates" / "imm-sim" / "tests" / "data" / "carex_slicot_dat.json",
-        ROOT.parent / "shared" / "carex" / "carex_slicot_dat.json",
-    ):
-        if p.exists():
-            return p
-    raise FileNotFoundError("carex_slicot_dat.json")
+    # CAREX examples of the SLICOT BB01AD collection (provenance: the README next to it).
+    return ROOT / "crates" / "imm-riccati" / "tests" / "data" / "carex_slicot_dat.json"
 
 
 def _carex() -> List[Dict[str, Any]]:

@@ -35,7 +35,7 @@ def test_report_runs_both_designs_on_every_case(report: ic.RobustnessReport) -> 
         assert row["paper"]["metrics"] is not None and row["robust"]["metrics"] is not None
     assert "estimating" in report.text and "load_step" in report.text
     assert report.paper_max_stable_period is not None
-    assert 1.38e-3 < report.paper_max_stable_period < 1.48e-3  # model.md section 6: 1.43 ms
+    assert 1.38e-3 < report.paper_max_stable_period < 1.48e-3  # docs/model.md section 6: 1.43 ms
     assert {m["ts"] for m in report.margins} == {5e-4, 1e-3}
 
 

@@ -1,15 +1,13 @@
 //! # imm-sim
 //!
 //! The std side of imm-control: closed-loop simulation of the injection axis, scenarios,
-//! metrics, Monte Carlo sweeps, MCAP logs, and a dynamic-size Riccati solver (faer) that serves
-//! any state dimension and cross-checks the fixed-size core solver.
+//! metrics, Monte Carlo sweeps and MCAP logs.
 pub mod closed_loop;
 pub mod log;
 pub mod metadata;
 pub mod metrics;
 pub mod plot;
 pub mod record;
-pub mod riccati_dyn;
 pub mod robustness;
 pub mod run;
 pub mod scenario;

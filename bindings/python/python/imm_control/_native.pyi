@@ -33,7 +33,7 @@ def sweep(
 ) -> str: ...
 
 class ImmServo:
-    """The injection axis, model (7), SI units; parameters default to model.md's values."""
+    """The injection axis, model (7), SI units; parameters default to the values of docs/model.md section 2."""
 
     def __init__(
         self,

@@ -3,7 +3,7 @@
 use faer::Mat;
 use faer::Side;
 use imm_core::riccati::{Options, solve_care};
-use imm_sim::riccati_dyn::{DynOptions, solve_care_dyn};
+use imm_riccati::{DynOptions, solve_care_dyn};
 use nalgebra::SMatrix;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -1,14 +1,16 @@
-//! Integration tests of `imm_sim::riccati_dyn`: CAREX benchmarks, scipy fixtures, random
-//! stabilisable systems (proptest), garbage input, and the IMM H-infinity design.
+//! Integration tests of the faer path of `imm_riccati` (`solve_care_dyn`): CAREX benchmarks,
+//! scipy fixtures, random stabilisable systems (proptest), garbage input, and the IMM
+//! H-infinity design.
 //!
-//! Data: `tests/data/carex_slicot_dat.json` (a copy of `shared/carex/carex_slicot_dat.json`, CAREX
-//! examples from SLICOT with high-precision `X_ref`) and `tests/data/riccati_dyn_scipy.json`
-//! (written by `tests/data/gen_riccati_dyn.py`, see its header).
+//! Data: `tests/data/carex_slicot_dat.json` (CAREX examples of the SLICOT BB01AD benchmark
+//! collection with high-precision `X_ref`; provenance in `tests/data/README.md`) and
+//! `tests/data/riccati_dyn_scipy.json` (written by `tests/data/gen_riccati_dyn.py`, see its
+//! header).
 
 use faer::{Mat, MatRef, mat};
-use imm_sim::riccati_dyn::{
-    DynOptions, DynRiccatiError, DynSolution, SubspaceMethod, hinf_quadratic_dyn,
-    lqr_quadratic_dyn, solve_care_dyn, solve_lyapunov_dyn,
+use imm_riccati::{
+    DynOptions, DynSolution, Error, SubspaceMethod, hinf_quadratic, lqr_quadratic, solve_care_dyn,
+    solve_lyapunov_dyn,
 };
 use proptest::prelude::*;
 use proptest::test_runner::FileFailurePersistence;
@@ -77,7 +79,7 @@ fn rel_err(x: MatRef<'_, f64>, x_ref: MatRef<'_, f64>) -> f64 {
 
 fn run_carex(name: &str, tol: f64) -> DynSolution {
     let e = carex::get(name);
-    let s = lqr_quadratic_dyn(e.b.as_ref(), e.r.as_ref()).expect("S");
+    let s = lqr_quadratic(e.b.as_ref(), e.r.as_ref()).expect("S").s;
     let sol = solve_care_dyn(e.a.as_ref(), s.as_ref(), e.q.as_ref(), &DynOptions::default())
         .unwrap_or_else(|err| panic!("{name}: {err}"));
     let err = rel_err(sol.x.as_ref(), e.x_ref.as_ref());
@@ -201,7 +203,7 @@ fn sign_function_and_eigenvectors_agree() {
             for i in 0..n {
                 q[(i, i)] += 1.0;
             }
-            let s = lqr_quadratic_dyn(b.as_ref(), Mat::<f64>::identity(m, m).as_ref()).expect("S");
+            let s = lqr_quadratic(b.as_ref(), Mat::<f64>::identity(m, m).as_ref()).expect("S").s;
             let opts = DynOptions::default();
             let x1 = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &opts).expect("sign");
             let x2 = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &eig_opts).expect("eig");
@@ -249,7 +251,7 @@ fn agrees_with_scipy_fixtures() {
 /// Newton and end near the solver's acceptance bound, where the two evaluations of the same
 /// residual were seen to differ by 20 % (8.8e-11 vs 1.05e-10, CI, Dec 2026). Twice the solver's
 /// own bound covers that evaluation difference and nothing more.
-const TOL_RANDOM_RESIDUAL: f64 = 2.0 * imm_sim::riccati_dyn::RESIDUAL_TOL;
+const TOL_RANDOM_RESIDUAL: f64 = 2.0 * imm_riccati::RESIDUAL_TOL;
 
 fn random_problem(n: usize, m: usize, vals: &[f64]) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
     let mut it = vals.iter().copied().cycle();
@@ -305,11 +307,11 @@ proptest! {
                 // Refusals must be one of the documented numerical verdicts.
                 prop_assert!(matches!(
                     e,
-                    DynRiccatiError::ImaginaryAxisEigenvalue { .. }
-                        | DynRiccatiError::WrongStableCount { .. }
-                        | DynRiccatiError::X1Singular { .. }
-                        | DynRiccatiError::NotStabilising { .. }
-                        | DynRiccatiError::ResidualTooLarge { .. }
+                    Error::ImaginaryAxisEigenvalue { .. }
+                        | Error::WrongStableCount { .. }
+                        | Error::X1Singular { .. }
+                        | Error::NotStabilising { .. }
+                        | Error::ResidualTooLarge { .. }
                 ), "unexpected error {e}");
             }
         }
@@ -351,49 +353,49 @@ fn garbage_inputs_are_named_errors() {
     let with = |v: f64| mat![[v, 1.0], [0.0, 0.0]];
 
     let e = solve_care_dyn(with(f64::NAN).as_ref(), good_s.as_ref(), good_q.as_ref(), &o);
-    assert!(matches!(e, Err(DynRiccatiError::NonFinite { .. })), "{e:?}");
+    assert!(matches!(e, Err(Error::NonFinite { .. })), "{e:?}");
     let e = solve_care_dyn(good_a.as_ref(), good_s.as_ref(), with(f64::INFINITY).as_ref(), &o);
-    assert!(matches!(e, Err(DynRiccatiError::NonFinite { .. })), "{e:?}");
+    assert!(matches!(e, Err(Error::NonFinite { .. })), "{e:?}");
     let e = solve_care_dyn(with(1e300).as_ref(), good_s.as_ref(), good_q.as_ref(), &o);
-    assert!(matches!(e, Err(DynRiccatiError::MagnitudeOutOfRange { .. })), "{e:?}");
+    assert!(matches!(e, Err(Error::MagnitudeOutOfRange { .. })), "{e:?}");
 
     // Zero matrices: every Hamiltonian eigenvalue is zero.
     let z = Mat::<f64>::zeros(3, 3);
     let e = solve_care_dyn(z.as_ref(), z.as_ref(), z.as_ref(), &o);
-    assert!(matches!(e, Err(DynRiccatiError::ImaginaryAxisEigenvalue { .. })), "{e:?}");
+    assert!(matches!(e, Err(Error::ImaginaryAxisEigenvalue { .. })), "{e:?}");
 
     // Shapes.
     let e = solve_care_dyn(mat![[1.0, 2.0]].as_ref(), good_s.as_ref(), good_q.as_ref(), &o);
-    assert!(matches!(e, Err(DynRiccatiError::NotSquare { .. })), "{e:?}");
+    assert!(matches!(e, Err(Error::NotSquare { .. })), "{e:?}");
     let e = solve_care_dyn(good_a.as_ref(), mat![[1.0]].as_ref(), good_q.as_ref(), &o);
-    assert!(matches!(e, Err(DynRiccatiError::ShapeMismatch { .. })), "{e:?}");
+    assert!(matches!(e, Err(Error::ShapeMismatch { .. })), "{e:?}");
     let e = solve_care_dyn(
         Mat::<f64>::zeros(0, 0).as_ref(),
         Mat::<f64>::zeros(0, 0).as_ref(),
         Mat::<f64>::zeros(0, 0).as_ref(),
         &o,
     );
-    assert!(matches!(e, Err(DynRiccatiError::Empty)), "{e:?}");
+    assert!(matches!(e, Err(Error::Empty)), "{e:?}");
 
     // Asymmetry.
     let e =
         solve_care_dyn(good_a.as_ref(), mat![[0.0, 1.0], [0.0, 1.0]].as_ref(), good_q.as_ref(), &o);
-    assert!(matches!(e, Err(DynRiccatiError::NotSymmetric { .. })), "{e:?}");
+    assert!(matches!(e, Err(Error::NotSymmetric { .. })), "{e:?}");
     let e =
         solve_care_dyn(good_a.as_ref(), good_s.as_ref(), mat![[1.0, 0.5], [0.0, 1.0]].as_ref(), &o);
-    assert!(matches!(e, Err(DynRiccatiError::NotSymmetric { .. })), "{e:?}");
+    assert!(matches!(e, Err(Error::NotSymmetric { .. })), "{e:?}");
 
     // Non-stabilisable: an unstable mode (eigenvalue 1) that B cannot reach.
     let a = mat![[1.0, 0.0], [0.0, -1.0]];
-    let s = lqr_quadratic_dyn(mat![[0.0], [1.0]].as_ref(), mat![[1.0]].as_ref()).expect("S");
+    let s = lqr_quadratic(mat![[0.0], [1.0]].as_ref(), mat![[1.0]].as_ref()).expect("S").s;
     let e = solve_care_dyn(a.as_ref(), s.as_ref(), good_q.as_ref(), &o);
     assert!(
         matches!(
             e,
-            Err(DynRiccatiError::ImaginaryAxisEigenvalue { .. }
-                | DynRiccatiError::WrongStableCount { .. }
-                | DynRiccatiError::X1Singular { .. }
-                | DynRiccatiError::NotStabilising { .. })
+            Err(Error::ImaginaryAxisEigenvalue { .. }
+                | Error::WrongStableCount { .. }
+                | Error::X1Singular { .. }
+                | Error::NotStabilising { .. })
         ),
         "{e:?}"
     );
@@ -404,24 +406,24 @@ fn garbage_inputs_are_named_errors() {
     assert!(e.is_err(), "{e:?}");
 
     // Helpers.
-    let e = lqr_quadratic_dyn(mat![[1.0], [0.0]].as_ref(), mat![[-1.0]].as_ref());
-    assert!(matches!(e, Err(DynRiccatiError::NotPositiveDefinite { .. })), "{e:?}");
-    let e = lqr_quadratic_dyn(mat![[1.0], [0.0]].as_ref(), mat![[1.0, 0.0]].as_ref());
-    assert!(matches!(e, Err(DynRiccatiError::NotSquare { .. })), "{e:?}");
-    let e = lqr_quadratic_dyn(mat![[1.0], [0.0]].as_ref(), mat![[f64::NAN]].as_ref());
-    assert!(matches!(e, Err(DynRiccatiError::NonFinite { .. })), "{e:?}");
-    let e = hinf_quadratic_dyn(mat![[1.0], [0.0]].as_ref(), 0.0, 1.0, mat![[1.0]].as_ref());
-    assert!(matches!(
-        e,
-        Err(DynRiccatiError::ShapeMismatch { .. } | DynRiccatiError::InvalidParameter)
-    ));
-    let e = hinf_quadratic_dyn(
+    // An indefinite R is accepted (as scipy does), a singular one refused.
+    let e = lqr_quadratic(mat![[1.0], [0.0]].as_ref(), mat![[-1.0]].as_ref());
+    assert!(e.as_ref().is_ok_and(|t| !t.r_positive_definite), "{e:?}");
+    let e = lqr_quadratic(mat![[1.0], [0.0]].as_ref(), mat![[0.0]].as_ref());
+    assert!(matches!(e, Err(Error::SingularR)), "{e:?}");
+    let e = lqr_quadratic(mat![[1.0], [0.0]].as_ref(), mat![[1.0, 0.0]].as_ref());
+    assert!(matches!(e, Err(Error::NotSquare { .. })), "{e:?}");
+    let e = lqr_quadratic(mat![[1.0], [0.0]].as_ref(), mat![[f64::NAN]].as_ref());
+    assert!(matches!(e, Err(Error::NonFinite { .. })), "{e:?}");
+    let e = hinf_quadratic(mat![[1.0], [0.0]].as_ref(), 0.0, 1.0, mat![[1.0]].as_ref());
+    assert!(matches!(e, Err(Error::ShapeMismatch { .. } | Error::InvalidParameter { .. })));
+    let e = hinf_quadratic(
         mat![[1.0], [0.0]].as_ref(),
         0.1,
         f64::NAN,
         Mat::<f64>::identity(2, 2).as_ref(),
     );
-    assert!(matches!(e, Err(DynRiccatiError::InvalidParameter)), "{e:?}");
+    assert!(matches!(e, Err(Error::InvalidParameter { .. })), "{e:?}");
 }
 
 /// The IMM scaled design of docs/model.md section 6.
@@ -434,8 +436,7 @@ fn imm_problem(rho: f64) -> (Mat<f64>, Mat<f64>, Mat<f64>, Mat<f64>) {
     ];
     let b = mat![[333.3], [0.0], [0.0], [0.0]];
     let q = Mat::from_fn(4, 4, |i, j| if i == j { [0.01, 0.1, 1.0, 100.0][i] } else { 0.0 });
-    let s =
-        hinf_quadratic_dyn(b.as_ref(), 0.1, rho, Mat::<f64>::identity(4, 4).as_ref()).expect("S");
+    let s = hinf_quadratic(b.as_ref(), 0.1, rho, Mat::<f64>::identity(4, 4).as_ref()).expect("S");
     (a, b, s, q)
 }
 
@@ -500,7 +501,7 @@ fn large_n_refines_with_bartels_stewart() {
     // near zero, ||X|| reached 4e5 and scipy's own relative residual was 7e-11).
     let a = Mat::from_fn(n, n, |i, j| if i == j { -1.5 + 0.5 * next() } else { 0.05 * next() });
     let b = Mat::from_fn(n, 2, |_, _| next());
-    let s = lqr_quadratic_dyn(b.as_ref(), Mat::<f64>::identity(2, 2).as_ref()).expect("S");
+    let s = lqr_quadratic(b.as_ref(), Mat::<f64>::identity(2, 2).as_ref()).expect("S").s;
     let q = Mat::<f64>::identity(n, n);
     let sol =
         solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default()).expect("solves");
@@ -577,7 +578,7 @@ fn carex_4_4_refines_through_its_non_normal_closed_loop() {
             carex::matrix(&e["Q"]),
         );
         let x_ref = carex::matrix(&e["X_ref"]);
-        let s = lqr_quadratic_dyn(b.as_ref(), r.as_ref()).expect("S");
+        let s = lqr_quadratic(b.as_ref(), r.as_ref()).expect("S").s;
         let sol = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default())
             .unwrap_or_else(|err| panic!("{name}: {err}"));
         let err = rel_err(sol.x.as_ref(), x_ref.as_ref());

@@ -1,10 +1,10 @@
-"""Golden data for crates/imm-sim/tests/riccati_dyn.rs (independent reference: scipy).
+"""Golden data for crates/imm-riccati/tests/riccati_dyn.rs (independent reference: scipy).
 
 Regenerate from the repository root with:
 
-    python3 crates/imm-sim/tests/data/gen_riccati_dyn.py
+    python3 crates/imm-riccati/tests/data/gen_riccati_dyn.py
 
-It writes crates/imm-sim/tests/data/riccati_dyn_scipy.json: random stabilisable LQR problems
+It writes crates/imm-riccati/tests/data/riccati_dyn_scipy.json: random stabilisable LQR problems
 (numpy default_rng seeds below, n = 1..20) and the IMM H-infinity design of docs/model.md
 section 6, each solved by scipy.linalg.solve_continuous_are (balanced, the default). The
 H-infinity problem is passed to scipy as an LQR problem with the indefinite weight
