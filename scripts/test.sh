@@ -31,9 +31,11 @@ bash scripts/firmware.sh
 step "Python package: fresh venv, pip install ./bindings/python, pytest, mypy, examples"
 bash scripts/python_tests.sh
 
-step "MCAP logs read by the official Python mcap package (same venv)"
-cargo build --release -p imm-sim --example write_test_log
-IMM_WRITE_TEST_LOG="$(pwd)/target/release/examples/write_test_log" \
+step "MCAP logs read by the official Python mcap package (same venv): finished, aborted, killed and recovered"
+cargo build --release -p imm-sim --bin imm-sim --example write_test_log
+release_dir="${CARGO_TARGET_DIR:-$(pwd)/target}/release"
+IMM_WRITE_TEST_LOG="$release_dir/examples/write_test_log" \
+IMM_SIM="$release_dir/imm-sim" \
     target/py-venv/bin/python -m pytest -W error -q tests/python
 
 step "the paper run (the README's main command)"

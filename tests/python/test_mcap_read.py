@@ -2,8 +2,8 @@
 
 A small Rust program (crates/imm-sim/examples/write_test_log.rs) writes a synthetic log plus a
 JSON sidecar of the expected values; this test checks message counts per channel, first and
-last samples, the metadata, and that `NonSeekingReader` recovers every message flushed before
-the writer process was aborted.
+last samples, the metadata, and that `make_reader` and `NonSeekingReader` read exactly the
+messages flushed before the writer process was aborted.
 
 The program is taken from $IMM_WRITE_TEST_LOG if set (a built binary), else run with
 `cargo run -p imm-sim --example write_test_log` from the repository root.
@@ -88,30 +88,29 @@ def test_aborted_log_recovers_with_nonseeking_reader(tmp_path):
     partial = Path(exp["partial"])
     assert partial.exists()
 
-    # The seeking reader finds no summary and no messages: the file is unfinished.
+    # No summary (the file is unfinished), but the logger's flush-point trailer (DataEnd, a
+    # footer without summary, the magic) makes it a valid MCAP file: make_reader falls back to
+    # a linear read and gets every flushed message.
     with open(partial, "rb") as f:
-        try:
-            seeking = list(make_reader(f).iter_messages())
-        except Exception:
-            seeking = []
-    assert seeking == []
+        reader = make_reader(f)
+        assert reader.get_summary() is None
+        seeking = list(reader.iter_messages())
+    assert len(seeking) == 4 * exp["flushed_ticks"]
 
+    # The non-seeking reader reads it to its end without error.
     got = []
     with open(partial, "rb") as f:
         reader = NonSeekingReader(f, decoder_factories=[JsonDecoderFactory()])
-        try:
-            for _schema, channel, message, decoded in reader.iter_decoded_messages(
-                log_time_order=False
-            ):
-                got.append((channel.topic, message.log_time, decoded))
-        except Exception:  # the damage at the end of the file
-            pass
+        for _schema, channel, message, decoded in reader.iter_decoded_messages(
+            log_time_order=False
+        ):
+            got.append((channel.topic, message.log_time, decoded))
     flushed = exp["flushed_ticks"]
     assert flushed >= 1000
-    assert len(got) >= 4 * flushed
+    assert len(got) == 4 * flushed, "exactly the ticks logged before the last flush"
     counts = Counter(t for t, _, _ in got)
     for t in TOPICS:
-        assert counts[t] >= flushed
+        assert counts[t] == flushed
         first = next(g for g in got if g[0] == t)
         assert first[1:] == (exp["channels"][t]["first_log_time"], exp["channels"][t]["first"])
     # File order is tick order, four channels per tick.
