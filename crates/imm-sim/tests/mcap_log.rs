@@ -320,3 +320,33 @@ fn logging_throughput() {
         );
     }
 }
+
+#[test]
+fn unscheduled_logs_flush_when_the_pending_bytes_reach_the_bound() {
+    use imm_sim::log::MAX_PENDING_BYTES;
+    use imm_sim::log::synthetic::synthetic_tick;
+    let dir = tmp_dir("pending");
+    let path = dir.join("run.mcap");
+    let opts = LogOptions {
+        flush_interval_s: f64::INFINITY,
+        compression: LogCompression::None,
+        ..LogOptions::default()
+    };
+    let mut log = McapLogger::create(&path, &meta(), &opts).unwrap();
+    let partial = partial_path(&path);
+    let header_bytes = std::fs::metadata(&partial).unwrap().len();
+    let mut i = 0;
+    // Uncompressed, a tick is about 1 kB: the bound is reached within 10^4 ticks.
+    while std::fs::metadata(&partial).unwrap().len() == header_bytes {
+        log.log(&synthetic_tick(i, DT)).unwrap();
+        i += 1;
+        assert!(i < 100_000, "no flush after {i} ticks");
+    }
+    let size = std::fs::metadata(&partial).unwrap().len() as usize;
+    assert!(size >= MAX_PENDING_BYTES, "flushed at {size} bytes");
+    assert!(size < MAX_PENDING_BYTES + (2 << 20), "flushed at {size} bytes");
+    assert_eq!(log.flushes(), 0, "not a scheduled flush");
+    let c = recover_log(&partial).unwrap();
+    assert_eq!(c.messages.len(), 4 * i);
+    log.finish().unwrap();
+}
