@@ -49,11 +49,16 @@ mod carex {
         Mat::from_fn(rows.len(), nc, |i, j| rows[i][j])
     }
 
+    /// The JSON file at `path` (relative to this crate's directory), parsed.
+    pub fn read_json(path: &str) -> Value {
+        let path = format!("{}/{path}", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("read {path}: {e}"));
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {path}: {e}"))
+    }
+
     pub fn load() -> Vec<Example> {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/carex_slicot_dat.json");
-        let text = std::fs::read_to_string(path).expect("read CAREX json");
-        let v: Value = serde_json::from_str(&text).expect("parse CAREX json");
-        v.as_array()
+        read_json("tests/data/carex_slicot_dat.json")
+            .as_array()
             .expect("top level is a list")
             .iter()
             .map(|e| Example {
@@ -223,9 +228,7 @@ const TOL_SCIPY_AGREEMENT: f64 = 1e-9;
 
 #[test]
 fn agrees_with_scipy_fixtures() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/riccati_dyn_scipy.json");
-    let text = std::fs::read_to_string(path).expect("read fixtures");
-    let v: serde_json::Value = serde_json::from_str(&text).expect("parse fixtures");
+    let v = carex::read_json("tests/data/riccati_dyn_scipy.json");
     let cases = v["cases"].as_array().expect("cases");
     assert!(cases.len() >= 10);
     for c in cases {
@@ -249,8 +252,8 @@ fn agrees_with_scipy_fixtures() {
 /// differently associated) evaluation. Most draws reach 1e-16 .. 1e-13; ill-conditioned
 /// single-input draws (n = 13, m = 1: ||X|| = 3e7, rcond(X1) = 2e-8) converge only linearly under
 /// Newton and end near the solver's acceptance bound, where the two evaluations of the same
-/// residual were seen to differ by 20 % (8.8e-11 vs 1.05e-10, CI, Dec 2026). Twice the solver's
-/// own bound covers that evaluation difference and nothing more.
+/// residual can differ by 20 % (8.8e-11 vs 1.05e-10 on one such draw). Twice the solver's own
+/// bound covers that evaluation difference and nothing more.
 const TOL_RANDOM_RESIDUAL: f64 = 2.0 * imm_riccati::RESIDUAL_TOL;
 
 fn random_problem(n: usize, m: usize, vals: &[f64]) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
@@ -554,17 +557,15 @@ fn badly_scaled_lyapunov_is_solved_in_balanced_coordinates() {
 /// CAREX 4.4 (Kenney/Laub/Wette: a chain of masses, springs and dampers; cond 7.5e11 at l = 8,
 /// 9.4e12 at l = 16, 2.0e13 at l = 32, cond * eps up to 4e-3): measured forward errors 1.3e-13,
 /// 1.1e-13 and 3.0e-13 after 3, 2 and 2 Newton steps from unrefined residuals 1.6e-8, 1.5e-6
-/// and 6.4e-7 (scipy's errors 2.0e-7, 5.9e-6, 3.1e-6). Before the closed loop was balanced for
-/// the Lyapunov solves, no step was accepted at l = 16 and 32 (`ResidualTooLarge`).
+/// and 6.4e-7 (scipy's errors 2.0e-7, 5.9e-6, 3.1e-6). Without the balancing of the closed loop
+/// for the Lyapunov solves no step is accepted at l = 16 and 32 (`ResidualTooLarge`).
 const TOL_CAREX_4_4: f64 = 1e-11;
 
 #[test]
 fn carex_4_4_refines_through_its_non_normal_closed_loop() {
     // From the BB01AD collection written by tests/data/riccati/gen_carex_bb01ad.py (the
     // repository's fixture, see its header).
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/data/riccati/carex_bb01ad.json");
-    let text = std::fs::read_to_string(path).expect("read the BB01AD collection");
-    let all: serde_json::Value = serde_json::from_str(&text).expect("parse it");
+    let all = carex::read_json("../../tests/data/riccati/carex_bb01ad.json");
     let mut seen = 0;
     for e in all.as_array().expect("a list") {
         if e["carex_id"] != "4.4" {
