@@ -20,7 +20,7 @@ const TS: f64 = 5e-4;
 /// Flush interval of the killed runs \[s\] (the CLI default).
 const FLUSH_S: f64 = 0.1;
 /// How long a killed run may take to reach its target size \[s\]: generous for a debug binary
-/// on a loaded 2-core machine (it reaches 2 MB in about 3 s when idle).
+/// on a loaded 2-core machine (the three runs of this test take about 1.5 s together when idle).
 const GROW_TIMEOUT_S: f64 = 120.0;
 
 fn tmp_dir(name: &str) -> PathBuf {
