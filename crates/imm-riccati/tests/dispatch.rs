@@ -6,16 +6,9 @@ use faer::{Mat, MatRef, mat};
 use imm_riccati::{
     Error, Operand, Parameter, RESIDUAL_TOL, Solver, min_rho, solve_hinf, solve_lqr,
 };
+use support::{imm_design, matrix, read_json, xorshift};
 
-/// Uniform numbers in [-1, 1) from the xorshift64 generator with this seed (deterministic).
-fn xorshift(mut state: u64) -> impl FnMut() -> f64 {
-    move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1_u64 << 53) as f64 * 2.0 - 1.0
-    }
-}
+mod support;
 
 /// `||A^T X + X A - X B R^-1 B^T X + Q||_F` relative to its terms, evaluated here
 /// independently of the solver (`R = I`).
@@ -85,19 +78,11 @@ fn bad_input_is_a_named_error() {
     assert!(std::error::Error::source(&e).is_some());
 }
 
-fn matrix(v: &serde_json::Value) -> Mat<f64> {
-    let rows = v.as_array().expect("rows");
-    let nc = rows.first().and_then(|r| r.as_array()).map_or(0, Vec::len);
-    Mat::from_fn(rows.len(), nc, |i, j| rows[i][j].as_f64().expect("a number"))
-}
-
 /// CAREX 2.5 at `eps = 0` has Hamiltonian eigenvalues `+-i`, each double: no stabilising
 /// solution. The polishing's Newton corrections shrink by half per step and say so.
 #[test]
 fn double_imaginary_axis_root_is_refused_by_the_polishing() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/data/riccati/carex_bb01ad.json");
-    let text = std::fs::read_to_string(path).expect("read the BB01AD collection");
-    let all: serde_json::Value = serde_json::from_str(&text).expect("parse it");
+    let all = read_json("../../tests/data/riccati/carex_bb01ad.json");
     let e = all
         .as_array()
         .expect("a list")
@@ -113,14 +98,7 @@ fn double_imaginary_axis_root_is_refused_by_the_polishing() {
 /// The IMM scaled design of docs/model.md section 6 (`rho* = 10.0`).
 #[test]
 fn imm_design_min_rho_brackets_the_critical_level() {
-    let a = mat![
-        [-200.0, 0.0, 0.0, 0.0],
-        [28.35, -0.158, 0.0, -24.46],
-        [0.0, 0.0, 0.0, 1.0],
-        [0.0, 3100.0, 0.0, -60.0],
-    ];
-    let b = mat![[333.3], [0.0], [0.0], [0.0]];
-    let q = Mat::from_fn(4, 4, |i, j| if i == j { [0.01, 0.1, 1.0, 100.0][i] } else { 0.0 });
+    let (a, b, q) = imm_design();
     let n = Mat::<f64>::identity(4, 4);
     let rtol = 1e-4;
     let br = min_rho(a.as_ref(), b.as_ref(), q.as_ref(), 0.1, n.as_ref(), rtol).expect("bracket");

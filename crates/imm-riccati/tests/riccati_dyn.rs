@@ -13,12 +13,15 @@ use imm_riccati::{
     solve_lyapunov_dyn,
 };
 use proptest::prelude::*;
+use support::{imm_design, matrix, read_json, xorshift};
+
+mod support;
 use proptest::test_runner::FileFailurePersistence;
 
 /// Loader for the CAREX JSON (serde_json is a dev-dependency, so the helper lives here).
 mod carex {
+    use super::support::{matrix, read_json};
     use faer::Mat;
-    use serde_json::Value;
 
     /// One CAREX example: `A^T X + X A - X G X + Q = 0`, `G = B R^-1 B^T`.
     pub struct Example {
@@ -30,30 +33,6 @@ mod carex {
         pub x_ref: Mat<f64>,
         /// Condition number stored with the data set.
         pub cond: f64,
-    }
-
-    pub fn matrix(v: &Value) -> Mat<f64> {
-        let rows: Vec<Vec<f64>> = v
-            .as_array()
-            .expect("matrix is an array of rows")
-            .iter()
-            .map(|row| {
-                row.as_array()
-                    .expect("row is an array")
-                    .iter()
-                    .map(|x| x.as_f64().expect("entry is a number"))
-                    .collect()
-            })
-            .collect();
-        let nc = rows.first().map_or(0, Vec::len);
-        Mat::from_fn(rows.len(), nc, |i, j| rows[i][j])
-    }
-
-    /// The JSON file at `path` (relative to this crate's directory), parsed.
-    pub fn read_json(path: &str) -> Value {
-        let path = format!("{}/{path}", env!("CARGO_MANIFEST_DIR"));
-        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("read {path}: {e}"));
-        serde_json::from_str(&text).unwrap_or_else(|e| panic!("parse {path}: {e}"))
     }
 
     pub fn load() -> Vec<Example> {
@@ -183,16 +162,6 @@ fn carex_2_9_kalman_n55() {
 /// they differ by about `cond * eps`.
 const TOL_METHODS_AGREE: f64 = 1e-11;
 
-/// Uniform numbers in [-1, 1) from the xorshift64 generator with this seed (deterministic).
-fn xorshift(mut state: u64) -> impl FnMut() -> f64 {
-    move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1_u64 << 53) as f64 * 2.0 - 1.0
-    }
-}
-
 #[test]
 fn sign_function_and_eigenvectors_agree() {
     let mut next = xorshift(0x9e37_79b9_7f4a_7c15);
@@ -228,15 +197,15 @@ const TOL_SCIPY_AGREEMENT: f64 = 1e-9;
 
 #[test]
 fn agrees_with_scipy_fixtures() {
-    let v = carex::read_json("tests/data/riccati_dyn_scipy.json");
+    let v = read_json("tests/data/riccati_dyn_scipy.json");
     let cases = v["cases"].as_array().expect("cases");
     assert!(cases.len() >= 10);
     for c in cases {
         let name = c["name"].as_str().expect("name");
-        let a = carex::matrix(&c["A"]);
-        let s = carex::matrix(&c["S"]);
-        let q = carex::matrix(&c["Q"]);
-        let x_ref = carex::matrix(&c["X"]);
+        let a = matrix(&c["A"]);
+        let s = matrix(&c["S"]);
+        let q = matrix(&c["Q"]);
+        let x_ref = matrix(&c["X"]);
         let sol = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default())
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         let err = rel_err(sol.x.as_ref(), x_ref.as_ref());
@@ -429,16 +398,9 @@ fn garbage_inputs_are_named_errors() {
     assert!(matches!(e, Err(Error::InvalidParameter { .. })), "{e:?}");
 }
 
-/// The IMM scaled design of docs/model.md section 6.
+/// The IMM design with `S` of eq. (25) at `rho`.
 fn imm_problem(rho: f64) -> (Mat<f64>, Mat<f64>, Mat<f64>, Mat<f64>) {
-    let a = mat![
-        [-200.0, 0.0, 0.0, 0.0],
-        [28.35, -0.158, 0.0, -24.46],
-        [0.0, 0.0, 0.0, 1.0],
-        [0.0, 3100.0, 0.0, -60.0],
-    ];
-    let b = mat![[333.3], [0.0], [0.0], [0.0]];
-    let q = Mat::from_fn(4, 4, |i, j| if i == j { [0.01, 0.1, 1.0, 100.0][i] } else { 0.0 });
+    let (a, b, q) = imm_design();
     let s = hinf_quadratic(b.as_ref(), 0.1, rho, Mat::<f64>::identity(4, 4).as_ref()).expect("S");
     (a, b, s, q)
 }
@@ -565,20 +527,15 @@ const TOL_CAREX_4_4: f64 = 1e-11;
 fn carex_4_4_refines_through_its_non_normal_closed_loop() {
     // From the BB01AD collection written by tests/data/riccati/gen_carex_bb01ad.py (the
     // repository's fixture, see its header).
-    let all = carex::read_json("../../tests/data/riccati/carex_bb01ad.json");
+    let all = read_json("../../tests/data/riccati/carex_bb01ad.json");
     let mut seen = 0;
     for e in all.as_array().expect("a list") {
         if e["carex_id"] != "4.4" {
             continue;
         }
         let name = e["name"].as_str().expect("name");
-        let (a, b, r, q) = (
-            carex::matrix(&e["A"]),
-            carex::matrix(&e["B"]),
-            carex::matrix(&e["R"]),
-            carex::matrix(&e["Q"]),
-        );
-        let x_ref = carex::matrix(&e["X_ref"]);
+        let (a, b, r, q) = (matrix(&e["A"]), matrix(&e["B"]), matrix(&e["R"]), matrix(&e["Q"]));
+        let x_ref = matrix(&e["X_ref"]);
         let s = lqr_quadratic(b.as_ref(), r.as_ref()).expect("S").s;
         let sol = solve_care_dyn(a.as_ref(), s.as_ref(), q.as_ref(), &DynOptions::default())
             .unwrap_or_else(|err| panic!("{name}: {err}"));
