@@ -39,6 +39,18 @@ impl Operand {
         }
     }
 
+    /// The matrix's symbol (`"A"`, `"S"`, ...), as the equations write it.
+    pub fn symbol(self) -> &'static str {
+        match self {
+            Self::A => "A",
+            Self::S => "S",
+            Self::Q => "Q",
+            Self::B => "B",
+            Self::R => "R",
+            Self::N => "N",
+        }
+    }
+
     /// The symbol of the free column count in a shape message (`(n, m)` for `B`, `(n, l)`
     /// for `N`).
     fn cols_symbol(self) -> &'static str {
@@ -249,11 +261,11 @@ impl fmt::Display for Error {
             Self::NonFinite { which } => write!(f, "{which} contains NaN or infinity"),
             Self::MagnitudeOutOfRange { which, max_abs } => write!(
                 f,
-                "matrix {which} has an entry of magnitude {max_abs:e} (limit {MAX_ABS_ENTRY:e})"
+                "matrix {} has an entry of magnitude {max_abs:e} (limit {MAX_ABS_ENTRY:e})",
+                which.symbol()
             ),
-            Self::NotSymmetric { which, rel_asymmetry } => {
-                write!(f, "{which} is not symmetric (relative asymmetry {rel_asymmetry:e})")
-            }
+            // The asymmetry is in the variant; the message names the argument only.
+            Self::NotSymmetric { which, .. } => write!(f, "{which} is not symmetric"),
             Self::SingularR => f.write_str("r is singular (not invertible)"),
             Self::InvalidParameter { which: Parameter::Rtol } => {
                 f.write_str("rtol must satisfy 0 < rtol < 1")
