@@ -11,7 +11,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
 FW=$ROOT/examples/firmware
-ELF=$FW/target/thumbv7em-none-eabihf/release/imm-firmware
+# Honours CARGO_TARGET_DIR (as cargo does) for the firmware build and the host reference.
+ELF=${CARGO_TARGET_DIR:-$FW/target}/thumbv7em-none-eabihf/release/imm-firmware
 REPORT=$ROOT/target/firmware-report.txt
 QEMU_TIMEOUT=${QEMU_TIMEOUT:-120}
 HOST_PROFILE=${HOST_PROFILE:-dev}

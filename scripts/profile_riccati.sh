@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 REPS=${1:-10000}
 cargo build --release --example riccati_profile
-BIN=target/release/examples/riccati_profile
+BIN=${CARGO_TARGET_DIR:-target}/release/examples/riccati_profile
 OUT=$(mktemp -d)
 count() { valgrind --tool=callgrind --callgrind-out-file="$OUT/cg" "$BIN" "$@" 2>&1 | sed -n 's/.*Collected : //p'; }
 for mode in cold warm warm_newton warm_default tick_every tick_warm n8; do
