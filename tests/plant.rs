@@ -120,7 +120,7 @@ proptest! {
     }
 }
 
-/// The default operating point of model.md section 7 (100 mm/s, y = 50 mm).
+/// The default operating point of docs/model.md section 7 (100 mm/s, y = 50 mm).
 #[test]
 fn analytic_jacobian_known_entries() {
     let p = plant();

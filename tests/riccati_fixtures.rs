@@ -232,7 +232,7 @@ fn min_rho_against_scipy_and_bound() {
     }
 }
 
-/// The paper's default design sits above rho* = 10.0 (model.md section 6), and just above the
+/// The paper's default design sits above rho* = 10.0 (docs/model.md section 6), and just above the
 /// solve succeeds with X > 0 while just below it fails.
 #[test]
 fn paper_form_around_rho_star() {

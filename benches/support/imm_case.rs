@@ -1,6 +1,6 @@
 //! The IMM Riccati case shared by `benches/riccati.rs` and `examples/riccati_profile.rs` (the
 //! instruction counts of the profile are of exactly the benchmark's calls): the scaled design of
-//! model.md section 6 at the design point, its neighbour one control tick away, and a stroke of
+//! docs/model.md section 6 at the design point, its neighbour one control tick away, and a stroke of
 //! such ticks.
 
 use imm_control::core::riccati::hinf_quadratic;

@@ -32,7 +32,7 @@ pub struct FlatReference<T> {
 
 impl<T: Real> ImmServo<T> {
     /// The flat inverse of model (7): `x_d`, `dx_d/dt` and `u_d` from the flat output's
-    /// derivatives (eqs. 11-14, model.md section 4). Exact; no iteration.
+    /// derivatives (eqs. 11-14, docs/model.md section 4). Exact; no iteration.
     pub fn flat_reference(&self, r: &FlatSample<T>) -> FlatReference<T> {
         let z = T::zero();
         self.flat_reference_loaded(r, [z, z, z])

@@ -7,7 +7,7 @@ use nalgebra::SVector;
 /// One classical RK4 step of length `h` \[s\] with the input held constant (zero-order hold).
 ///
 /// Local error O(h^5), global error O(h^4). For the injection axis the largest stable step is
-/// about 10.7 ms open loop (model.md section 7); the simulator uses 0.1 ms for accuracy.
+/// about 10.7 ms open loop (docs/model.md section 7); the simulator uses 0.1 ms for accuracy.
 /// Non-finite inputs propagate as NaN/Inf; nothing here panics.
 ///
 /// ```

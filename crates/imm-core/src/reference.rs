@@ -1,4 +1,4 @@
-//! Multi-stage injection velocity profiles with C^3 blends (model.md sections 4 and 8).
+//! Multi-stage injection velocity profiles with C^3 blends (docs/model.md sections 4 and 8).
 //!
 //! The flat output of the injection axis is the piston position `y = x3`, of relative degree 4:
 //! the reference pressure needs `y''`, the motor speed `y'''` and the feedforward voltage `y''''`
@@ -253,7 +253,7 @@ impl<T: Real> VelocityProfile<T> {
     }
 }
 
-/// Velocity profile vd1 of model.md section 8 (40 mm/s x 10 mm, 100 x 40, 30 x 15, 15 x 10,
+/// Velocity profile vd1 of docs/model.md section 8 (40 mm/s x 10 mm, 100 x 40, 30 x 15, 15 x 10,
 /// then stop; 30 ms blends): 1.82 s, 75.2 mm.
 pub fn vd1<T: Real>() -> VelocityProfile<T> {
     let st = |v: f64, s: f64| Stage { velocity: c(v * 1e-3), stroke: c(s * 1e-3) };
@@ -265,7 +265,7 @@ pub fn vd1<T: Real>() -> VelocityProfile<T> {
     }
 }
 
-/// Velocity profile vd2 of model.md section 8 (80 mm/s x 60 mm, 30 x 12, 10 x 4, then stop;
+/// Velocity profile vd2 of docs/model.md section 8 (80 mm/s x 60 mm, 30 x 12, 10 x 4, then stop;
 /// 30 ms blends): 1.54 s, 76.2 mm.
 pub fn vd2<T: Real>() -> VelocityProfile<T> {
     let st = |v: f64, s: f64| Stage { velocity: c(v * 1e-3), stroke: c(s * 1e-3) };

@@ -1,4 +1,4 @@
-//! Diagonal state scaling `x = T xs` (model.md section 6).
+//! Diagonal state scaling `x = T xs` (docs/model.md section 6).
 //!
 //! In SI units the injection axis' Jacobian spans 6e-5 .. 1.2e9 and its Riccati equation is
 //! numerically hopeless in f32 (cond(H) 1e15-1e25). Designing in scaled states
@@ -104,7 +104,7 @@ mod tests {
     use super::*;
     use crate::plant::{ImmParams, ImmServo};
 
-    /// model.md section 6 quotes As and Bs at 100 mm/s (3 significant digits).
+    /// docs/model.md section 6 quotes As and Bs at 100 mm/s (3 significant digits).
     #[test]
     fn scaled_jacobian_matches_model_md() {
         let plant = ImmServo::new(ImmParams::<f64>::default()).unwrap();

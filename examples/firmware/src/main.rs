@@ -52,7 +52,7 @@ use scenario::{FrozenGain, Meter, RunStats, SLOTS, Slot, TickController};
 /// `examples/firmware_reference.rs` (the host reference). See the `PLUG IN` comments.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Policy {
-    /// Stand-in: constant SI gain of model.md section 6 (see `scenario::FROZEN_GAIN_SI`).
+    /// Stand-in: constant SI gain of docs/model.md section 6 (see `scenario::FROZEN_GAIN_SI`).
     FrozenGain,
     /// `RobustTracker`, `GainPolicy::EveryTick`: Riccati re-solve every tick (the paper).
     #[cfg(feature = "tracker")]

@@ -29,7 +29,7 @@ pub const TS: f64 = 5e-4;
 pub const TICKS: u32 = 3640;
 
 /// FROZEN-GAIN BASELINE (stand-in until `imm_core::control::RobustTracker` exists): the SI gain
-/// of the default design at 100 mm/s, model.md section 6 (`Qs = diag(0.01, 0.1, 1, 100)`,
+/// of the default design at 100 mm/s, docs/model.md section 6 (`Qs = diag(0.01, 0.1, 1, 100)`,
 /// `r = 0.1`, `rho = 15`): `[V/(rad/s), V/Pa, V/m, V/(m/s)]`. Constant over the whole run.
 pub const FROZEN_GAIN_SI: [f64; 4] = [0.0475, 2.30e-5, 30.0, 174.0];
 

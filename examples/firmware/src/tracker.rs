@@ -84,7 +84,7 @@ pub fn estimating_stored<T: Real>(
     )
 }
 
-/// The controller with the paper's default design (model.md section 6) and gain `policy`,
+/// The controller with the paper's default design (docs/model.md section 6) and gain `policy`,
 /// on the same model as the simulated plant (no model mismatch in this scenario).
 ///
 /// # Errors

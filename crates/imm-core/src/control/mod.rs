@@ -1,7 +1,7 @@
 //! The optimal robust tracking controller of the paper (eqs. 15-25), as a drive can run it.
 //!
 //! At every control tick the controller linearises the model at the current operating point
-//! (first-order Taylor, eq. 15-16), transforms it to scaled states `x = T xs` (model.md
+//! (first-order Taylor, eq. 15-16), transforms it to scaled states `x = T xs` (docs/model.md
 //! section 6), solves the H-infinity-type Riccati equation (25)
 //!
 //! ```text

@@ -1,6 +1,6 @@
 //! A gain table over piston velocity (the cheap alternative to re-solving every tick).
 //!
-//! model.md section 6: over y in [0, 0.1] m, v in [0, 0.15] m/s and p in [1, 10] MPa the gain
+//! docs/model.md section 6: over y in [0, 0.1] m, v in [0, 0.15] m/s and p in [1, 10] MPa the gain
 //! of the default design varies by at most 3 %, so a few velocity breakpoints interpolated
 //! linearly reproduce the every-tick gain closely at no per-tick solve.
 

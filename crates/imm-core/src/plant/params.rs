@@ -2,10 +2,10 @@
 
 use crate::scalar::{Real, c};
 
-/// Physical parameters of the injection axis (model (7) of the paper, model.md section 2).
+/// Physical parameters of the injection axis (model (7) of the paper, docs/model.md section 2).
 ///
 /// All quantities are SI. Defaults ([`ImmParams::default`]) are Table 1 of the paper where it
-/// gives a value and the documented inferences of model.md section 2 where it does not.
+/// gives a value and the documented inferences of docs/model.md section 2 where it does not.
 ///
 /// | field | unit | default | source |
 /// |---|---|---|---|
