@@ -15,12 +15,10 @@
 //!   to two Newton steps and the closed-loop eigenvalues).
 //! - `riccati/min_rho_n4`: bisection to rtol 1e-3.
 //!
-//! All on the scaled IMM design of model.md section 6 except n8.
+//! All on the scaled IMM design of docs/model.md section 6 except n8.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use imm_control::core::riccati::{
-    Options, Refiner, lyapunov_unknowns, min_rho, refine_care, solve_care,
-};
+use imm_control::core::riccati::{Options, Refiner, min_rho, refine_care, solve_care};
 use nalgebra::SMatrix;
 use std::hint::black_box;
 
@@ -70,7 +68,7 @@ fn bench(c: &mut Criterion) {
         })
     });
     let stroke = stroke();
-    let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+    let mut refiner = Refiner::<f64, 4>::new();
     refiner.refine(&stroke[0], &s, &q, &warm).unwrap();
     let mut walk = Walk::default();
     g.bench_function("n4_f64_warm", |bch| {

@@ -10,9 +10,7 @@
 //! `closed_loop/vd1_every_tick` run.
 
 use imm_control::core::control::GainPolicy;
-use imm_control::core::riccati::{
-    Options, RefineKind, Refiner, lyapunov_unknowns, refine_care, solve_care,
-};
+use imm_control::core::riccati::{Options, RefineKind, Refiner, refine_care, solve_care};
 use std::hint::black_box;
 
 #[path = "../benches/support/imm_case.rs"]
@@ -62,7 +60,7 @@ fn main() {
     if mode == "warm" {
         // The stroke of `riccati/n4_f64_warm`: 101 points one tick apart, walked there and back.
         let stroke = stroke();
-        let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+        let mut refiner = Refiner::<f64, 4>::new();
         refiner.refine(&stroke[0], &s, &q, &warm).expect("solvable");
         let mut walk = Walk::default();
         let mut kinds = [0u32; 3];

@@ -5,7 +5,7 @@
 //! place with `unsafe` code.
 
 use imm_control::core::riccati::{
-    Options, Refiner, hinf_quadratic, lyapunov_unknowns, min_rho, refine_care, solve_care,
+    Options, Refiner, hinf_quadratic, min_rho, refine_care, solve_care,
 };
 use imm_control::core::{ImmParams, ImmServo, StateScaling};
 use nalgebra::{SMatrix, SVector};
@@ -63,7 +63,7 @@ fn zero_allocations_and_stack() {
     let i8 = SMatrix::<f64, 8, 8>::identity();
     // Warm up (first calls of std may allocate for its own reasons, e.g. thread-locals).
     let x = solve_care(&a, &s, &q, &o).unwrap().x;
-    let mut refiner = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+    let mut refiner = Refiner::<f64, 4>::new();
     COUNTED.with(|c| c.set(true));
     let before = ALLOCS.load(Ordering::SeqCst);
     for k in 0..10 {

@@ -39,7 +39,7 @@ fn imm_scaled() -> (SMatrix<f64, 4, 4>, SMatrix<f64, 4, 1>) {
     (lin.a, lin.b)
 }
 
-/// The default scaled IMM design of model.md section 6: closed-loop poles of the plant under
+/// The default scaled IMM design of docs/model.md section 6: closed-loop poles of the plant under
 /// `u = -(1/r) B^T X x` are -232 +/- 913j, -747, -0.1 (3 digits). (The stable Hamiltonian
 /// eigenvalues are those of `A - S X`, which has `2/r` and the disturbance term: -1082,
 /// -540 +/- 959j, -0.0745.)
@@ -187,12 +187,12 @@ fn warm_start_without_eigenvalues_reports_a_certified_bound() {
 /// rebuilds its state) when the data jump.
 #[test]
 fn refiner_tracks_cold_solutions_along_a_stroke() {
-    use imm_control::core::riccati::{RefineKind, Refiner, lyapunov_unknowns};
+    use imm_control::core::riccati::{RefineKind, Refiner};
     let q = design_q();
     let o = Options::default();
     let lean = Options { closed_loop_eigenvalues: false, ..o };
     let problem = stroke_problem;
-    let mut r = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+    let mut r = Refiner::<f64, 4>::new();
     assert!(!r.is_warm());
     let mut kinds = [0usize; 3];
     let mut worst = 0.0f64;
@@ -229,9 +229,6 @@ fn refiner_tracks_cold_solutions_along_a_stroke() {
     assert_eq!(r.last_kind(), RefineKind::Chord);
     r.reset();
     assert!(!r.is_warm());
-    // A wrong third parameter is refused.
-    let mut bad = Refiner::<f64, 4, 9>::new();
-    assert_eq!(bad.refine(&a, &s, &q, &o).unwrap_err(), RiccatiError::UnsupportedDimension);
 }
 
 /// A `Refiner` and `SolveHints` check the weights once while they stay the same (and move the
@@ -240,11 +237,11 @@ fn refiner_tracks_cold_solutions_along_a_stroke() {
 /// solution of the new problem.
 #[test]
 fn changed_weights_are_checked_again() {
-    use imm_control::core::riccati::{Refiner, SolveHints, lyapunov_unknowns, solve_care_hinted};
+    use imm_control::core::riccati::{Refiner, SolveHints, solve_care_hinted};
     let q = design_q();
     let o = Options::default();
-    let mut r = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
-    let mut hints = SolveHints::<f64, 4, 10>::new();
+    let mut r = Refiner::<f64, 4>::new();
+    let mut hints = SolveHints::<f64, 4>::new();
     let (a, s) = stroke_problem(0.3);
     for k in 0..5 {
         let (ak, _) = stroke_problem(0.3 + f64::from(k) / 2000.0);
@@ -283,10 +280,10 @@ fn changed_weights_are_checked_again() {
 /// cold solution, within the chord target.
 #[test]
 fn refiner_prediction_follows_a_stroke_and_survives_reversal_and_noise() {
-    use imm_control::core::riccati::{RefineKind, Refiner, lyapunov_unknowns};
+    use imm_control::core::riccati::{RefineKind, Refiner};
     let q = design_q();
     let o = Options { closed_loop_eigenvalues: false, ..Options::default() };
-    let mut r = Refiner::<f64, 4, { lyapunov_unknowns(4) }>::new();
+    let mut r = Refiner::<f64, 4>::new();
     // Ticks of 0.05 % of the stroke up and back down, then 100 noisy ticks around t = 0.05
     // (uniform noise of +-0.025 % of the stroke, a deterministic LCG).
     let mut t_of = Vec::new();
@@ -336,7 +333,7 @@ fn hinted_solves_match_cold_solves() {
     use imm_control::core::riccati::{SolveHints, solve_care_hinted};
     let q = design_q();
     let o = Options { max_refinement_steps: 1, ..Options::default() };
-    let mut hints = SolveHints::<f64, 4, 10>::new();
+    let mut hints = SolveHints::<f64, 4>::new();
     let mut worst = 0.0f64;
     for k in 0..120 {
         let t = if k < 100 { f64::from(k) / 2000.0 } else { 0.6 - f64::from(k) / 1000.0 };
@@ -353,15 +350,11 @@ fn hinted_solves_match_cold_solves() {
     // Hints from an unrelated problem only cost time.
     let (a, b) = imm_scaled();
     let s = hinf_quadratic(&b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity()).unwrap();
-    let mut wrong = SolveHints::<f64, 4, 10>::new();
+    let mut wrong = SolveHints::<f64, 4>::new();
     wrong.eigenvalues = Some([nalgebra::Complex::new(1e6, 3.0); 4]);
     wrong.v_min = SVector::from([0.0, 0.0, 0.0, 1.0]);
     let got = solve_care_hinted(&a, &s, &q, &mut wrong, &o).unwrap();
     assert!(rel_err(&got.x, &solve_care(&a, &s, &q, &o).unwrap().x) <= HINTED_FORWARD);
-    // A wrong third parameter is refused.
-    let mut bad = SolveHints::<f64, 4, 11>::new();
-    let err = solve_care_hinted(&a, &s, &q, &mut bad, &o).unwrap_err();
-    assert_eq!(err, RiccatiError::UnsupportedDimension);
 }
 
 /// Hinted and plain cold solves differ only by the rounding of different QR shifts, which the

@@ -2,8 +2,8 @@
 //! never a panic, in `f64` and `f32`.
 
 use imm_control::core::riccati::{
-    Options, Refiner, RiccatiError, SolveHints, hinf_quadratic, lqr_quadratic, refine_care,
-    solve_care, solve_care_hinted,
+    LyapunovSize, Options, Refiner, RiccatiError, SolveHints, hinf_quadratic, lqr_quadratic,
+    refine_care, solve_care, solve_care_hinted,
 };
 use nalgebra::SMatrix;
 use proptest::prelude::*;
@@ -101,12 +101,10 @@ fn mat<const N: usize>(v: &[f64]) -> SMatrix<f64, N, N> {
     SMatrix::from_fn(|i, j| v[i * N + j])
 }
 
-fn check<const N: usize, const M: usize, const MM: usize>(
-    av: &[f64],
-    bv: &[f64],
-    cv: &[f64],
-    rho: f64,
-) {
+fn check<const N: usize, const M: usize>(av: &[f64], bv: &[f64], cv: &[f64], rho: f64)
+where
+    nalgebra::Const<N>: LyapunovSize,
+{
     let a = mat::<N>(av);
     let b = SMatrix::<f64, N, M>::from_fn(|i, j| bv[i * M + j]);
     let c = mat::<N>(cv);
@@ -138,7 +136,7 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     let s = hinf_quadratic(&b, 1.0, rho, &SMatrix::<f64, N, N>::identity()).unwrap();
     if let Ok(sol) = solve_care(&a, &s, &q, &o) {
         verify(&a, &s, &q, &sol.x, Solved::F64, "cold H-inf");
-        let mut hints = SolveHints::<f64, N, MM>::new();
+        let mut hints = SolveHints::<f64, N>::new();
         hints.eigenvalues = Some(sol.diagnostics.stable_eigenvalues);
         let a2 = a * 1.001;
         if let Ok(h) = solve_care_hinted(&a2, &s, &q, &mut hints, &o) {
@@ -147,7 +145,7 @@ fn check<const N: usize, const M: usize, const MM: usize>(
         // Hints from another problem (the LQR form's eigenvalues) and their normwise deflation
         // test: they may cost sweeps, never the X.
         // A failed hinted attempt reruns the cold solve, so a solvable problem stays solved.
-        let mut foreign = SolveHints::<f64, N, MM>::new();
+        let mut foreign = SolveHints::<f64, N>::new();
         foreign.eigenvalues = lqr_eigenvalues;
         match solve_care_hinted(&a2, &s, &q, &mut foreign, &o) {
             Ok(h) => verify(&a2, &s, &q, &h.x, Solved::F64, "hinted by another problem"),
@@ -160,7 +158,7 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     }
     // A warm start with memory along small and large changes of A: every X it returns is
     // verified independently.
-    let mut refiner = Refiner::<f64, N, MM>::new();
+    let mut refiner = Refiner::<f64, N>::new();
     for f in [1.0, 1.001, 1.0005, 1.01, 0.5, 1.0, -1.0] {
         let af = a * f;
         if let Ok(w) = refiner.refine(&af, &s, &q, &o) {
@@ -171,8 +169,8 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     // start) and of the hinted solves (their QR shifts) engage after three solves; every X
     // either is verified or is a named error.
     let step = mat::<N>(cv) * 1e-3;
-    let mut refiner = Refiner::<f64, N, MM>::new();
-    let mut hints = SolveHints::<f64, N, MM>::new();
+    let mut refiner = Refiner::<f64, N>::new();
+    let mut hints = SolveHints::<f64, N>::new();
     for k in (0..10).chain((0..10).rev()) {
         let ak = a + step * f64::from(k);
         if let Ok(w) = refiner.refine(&ak, &s, &q, &o) {
@@ -189,14 +187,17 @@ fn check<const N: usize, const M: usize, const MM: usize>(
     }
 }
 
-fn garbage<const N: usize, const MM: usize>(v: &[f64]) {
+fn garbage<const N: usize>(v: &[f64])
+where
+    nalgebra::Const<N>: LyapunovSize,
+{
     let a = mat::<N>(v);
     let s = a * a.transpose();
     let q = a.transpose() * a;
     let o = Options::default();
-    let mut hints = SolveHints::<f64, N, MM>::new();
+    let mut hints = SolveHints::<f64, N>::new();
     hints.eigenvalues = Some([nalgebra::Complex::new(v[0], v[N - 1]); N]);
-    let mut refiner = Refiner::<f64, N, MM>::new();
+    let mut refiner = Refiner::<f64, N>::new();
     for (aa, ss, qq) in [(a, s, q), (a, -s, q), (a, s, -q), (a, a, q), (SMatrix::zeros(), s, q)] {
         if let Ok(sol) = solve_care_hinted(&aa, &ss, &qq, &mut hints, &o) {
             assert!(sol.diagnostics.residual <= o.residual_tol);
@@ -236,35 +237,35 @@ proptest! {
     #[test]
     fn random_n4_m1(av in prop::collection::vec(-3.0..3.0f64, 16), bv in prop::collection::vec(-2.0..2.0f64, 4),
                     cv in prop::collection::vec(-1.0..1.0f64, 16), rho in 0.05..20.0f64) {
-        check::<4, 1, 10>(&av, &bv, &cv, rho);
+        check::<4, 1>(&av, &bv, &cv, rho);
     }
 
     #[test]
     fn random_n2_m1(av in prop::collection::vec(-3.0..3.0f64, 4), bv in prop::collection::vec(-2.0..2.0f64, 2),
                     cv in prop::collection::vec(-1.0..1.0f64, 4), rho in 0.05..20.0f64) {
-        check::<2, 1, 3>(&av, &bv, &cv, rho);
+        check::<2, 1>(&av, &bv, &cv, rho);
     }
 
     #[test]
     fn random_n6_m2(av in prop::collection::vec(-3.0..3.0f64, 36), bv in prop::collection::vec(-2.0..2.0f64, 12),
                     cv in prop::collection::vec(-1.0..1.0f64, 36), rho in 0.05..20.0f64) {
-        check::<6, 2, 21>(&av, &bv, &cv, rho);
+        check::<6, 2>(&av, &bv, &cv, rho);
     }
 
     #[test]
     fn random_n8_m3(av in prop::collection::vec(-3.0..3.0f64, 64), bv in prop::collection::vec(-2.0..2.0f64, 24),
                     cv in prop::collection::vec(-1.0..1.0f64, 64), rho in 0.05..20.0f64) {
-        check::<8, 3, 36>(&av, &bv, &cv, rho);
+        check::<8, 3>(&av, &bv, &cv, rho);
     }
 
     #[test]
     fn garbage_never_panics_n3(v in prop::collection::vec(scalar(), 9)) {
-        garbage::<3, 6>(&v);
+        garbage::<3>(&v);
     }
 
     #[test]
     fn garbage_never_panics_n8(v in prop::collection::vec(scalar(), 64)) {
-        garbage::<8, 36>(&v);
+        garbage::<8>(&v);
     }
 
     #[test]

@@ -15,6 +15,7 @@
 //! | [`jacobian`] | linearisation: analytic (eq. 16, corrected) and automatic (dual numbers) |
 //! | [`dual`] | forward-mode dual numbers for the automatic Jacobian |
 //! | [`riccati`] | the fixed-size Hamiltonian-eigenvector ARE solver, eq. (25) |
+//! | [`linalg`] | the fixed-size kernels under it: LU, Cholesky, Hessenberg, Schur, symmetric eigen, Sylvester |
 //! | [`sampled`] | sampled-data design: ZOH discretisation, discrete Riccati equation, margins |
 //! | [`estimate`] | load-augmented model and steady-state Kalman filter (filter DARE) |
 //! | [`scaling`] | the diagonal state scaling x = T xs used by linearisation and design |
@@ -35,6 +36,7 @@ pub mod estimate;
 pub mod flatness;
 pub mod integrate;
 pub mod jacobian;
+pub mod linalg;
 pub mod plant;
 pub mod reference;
 pub mod riccati;
@@ -53,8 +55,8 @@ pub use jacobian::{Linearization, auto_jacobian};
 pub use plant::{ImmParams, ImmServo, ParameterError, Plant, PlantScalar};
 pub use reference::{FlatSample, ProfileError, Stage, VelocityProfile};
 pub use riccati::{
-    Diagnostics, Options, Refiner, RhoBracket, RiccatiError, Solution, SolveHints, hinf_quadratic,
-    lqr_quadratic, min_rho, refine_care, solve_care, solve_care_hinted,
+    Diagnostics, LyapunovSize, Options, Refiner, RhoBracket, RiccatiError, Solution, SolveHints,
+    hinf_quadratic, lqr_quadratic, min_rho, refine_care, solve_care, solve_care_hinted,
 };
 pub use scalar::Real;
 pub use scaling::StateScaling;

@@ -73,6 +73,16 @@ pub fn c<T: Real>(v: f64) -> T {
     T::of_f64(v)
 }
 
+/// The symmetric part `(M + M^T) / 2` (exactly symmetric: equal operations on both
+/// triangles; the diagonal unchanged barring overflow).
+#[inline]
+pub(crate) fn sym<T: Real, const N: usize>(
+    m: &nalgebra::SMatrix<T, N, N>,
+) -> nalgebra::SMatrix<T, N, N> {
+    let half = T::one() / (T::one() + T::one());
+    (m + m.transpose()) * half
+}
+
 /// `true` if every entry of a matrix is finite.
 #[inline]
 pub fn all_finite<T: Real, const R: usize, const C: usize>(m: &nalgebra::SMatrix<T, R, C>) -> bool {

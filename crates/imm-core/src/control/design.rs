@@ -1,5 +1,6 @@
 //! The controller design: weights, robustness level, scaling, limits and gain policy.
 
+use super::schedule::MAX_SCHEDULE_POINTS;
 use crate::riccati::{Options, RiccatiError};
 use crate::scalar::{Real, c};
 use crate::scaling::StateScaling;
@@ -31,7 +32,7 @@ pub enum GainPolicy {
     Schedule,
 }
 
-/// A controller design, in scaled states `xs = T^-1 x` (model.md section 6).
+/// A controller design, in scaled states `xs = T^-1 x` (docs/model.md section 6).
 ///
 /// Defaults ([`Design::paper_default`]): `Qs = diag(0.01, 0.1, 1, 100)`, `r = 0.1`, `N = I`,
 /// `rho = 15` (rho* = 10.0 for this design), `T = diag(60 rad/s, 5e6 Pa, 0.1 m, 0.1 m/s)`,
@@ -64,7 +65,7 @@ pub struct Design<T> {
     /// Velocities \[m/s\] of the gain table of [`GainPolicy::Schedule`] (strictly increasing,
     /// at most [`MAX_SCHEDULE_POINTS`](crate::control::MAX_SCHEDULE_POINTS); the first
     /// `schedule_len` entries are used).
-    pub schedule_velocities: [T; crate::control::MAX_SCHEDULE_POINTS],
+    pub schedule_velocities: [T; MAX_SCHEDULE_POINTS],
     /// Number of entries of `schedule_velocities` in use (>= 2 for the schedule policy).
     pub schedule_len: usize,
     /// Options of the Riccati solver (tolerances, refinement steps); [`Self::paper_default`]:
@@ -73,9 +74,9 @@ pub struct Design<T> {
 }
 
 impl<T: Real> Design<T> {
-    /// The default design of model.md section 6 (see the type's documentation).
+    /// The default design of docs/model.md section 6 (see the type's documentation).
     pub fn paper_default() -> Self {
-        let mut sv = [T::zero(); crate::control::MAX_SCHEDULE_POINTS];
+        let mut sv = [T::zero(); MAX_SCHEDULE_POINTS];
         for (i, v) in sv.iter_mut().enumerate().take(7) {
             *v = c::<T>(0.025) * T::of_f64(i as f64);
         }
@@ -139,7 +140,7 @@ impl<T: Real> Design<T> {
         }
         if self.policy == GainPolicy::Schedule {
             let n = self.schedule_len;
-            if !(2..=crate::control::MAX_SCHEDULE_POINTS).contains(&n) {
+            if !(2..=MAX_SCHEDULE_POINTS).contains(&n) {
                 return Err(DesignError::Schedule);
             }
             let v = &self.schedule_velocities[..n];

@@ -92,6 +92,35 @@ pub struct EstimatingOutput<T> {
 ///
 /// Per tick: one RK4 step of the 5-state model, a 5x4 gain product, one flat reference. No
 /// allocation; the update never panics.
+///
+/// # Example
+/// The sampled-data design at a 0.5 ms period with the load observer, on the injection axis
+/// over the first 50 ms of profile vd1 (docs/model.md section 8), all four states measured,
+/// the plant simulated by RK4 in five 0.1 ms steps per tick:
+/// ```
+/// use imm_core::reference::vd1;
+/// use imm_core::{EstimatingDesign, EstimatingTracker, ImmParams, ImmServo, rk4_substeps};
+/// use nalgebra::Vector1;
+///
+/// let axis = ImmServo::new(ImmParams::<f64>::default())?;
+/// let ts = 5e-4;
+/// let mut ctrl = EstimatingTracker::new(axis, EstimatingDesign::with_period(ts))?;
+/// // The sampled loop is stable (ZOH closed-loop spectral radius below 1).
+/// assert!(ctrl.margins().spectral_radius < 1.0);
+/// let profile = vd1::<f64>();
+/// let mut x = axis.flat_reference(&profile.sample(0.0)).x;
+/// let mut worst_v = 0.0f64; // largest |v - v_d| [m/s]
+/// for k in 0..100 {
+///     let out = ctrl.update(&x, &profile.sample(k as f64 * ts));
+///     assert!(out.tick.status.measurement_ok);
+///     worst_v = worst_v.max((x[3] - out.reference.x[3]).abs());
+///     x = rk4_substeps(&axis, &x, &Vector1::new(out.tick.u), ts, 5);
+/// }
+/// // Tracking within 0.1 % of the 40 mm/s of vd1's first stage (this run: 1.9e-5 m/s).
+/// const TRACKING_V: f64 = 4e-5;
+/// assert!(worst_v < TRACKING_V, "{worst_v}");
+/// # Ok::<(), Box<dyn core::error::Error>>(())
+/// ```
 #[derive(Clone, Copy, Debug)]
 pub struct EstimatingTracker<T> {
     model: ImmServo<T>,

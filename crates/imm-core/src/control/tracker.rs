@@ -6,9 +6,7 @@ use super::status::{GainSource, Saturation, TickOutput, TickStatus};
 use crate::flatness::FlatReference;
 use crate::plant::ImmServo;
 use crate::reference::FlatSample;
-use crate::riccati::{
-    self, Options, Refiner, RiccatiError, Solution, SolveHints, lyapunov_unknowns,
-};
+use crate::riccati::{self, Options, Refiner, RiccatiError, Solution, SolveHints};
 use crate::scalar::{Real, all_finite, c};
 use crate::scaling::StateScaling;
 use nalgebra::{SMatrix, SVector};
@@ -28,6 +26,35 @@ struct ScaledProblem<T> {
 /// and by the every-tick policies' solve hints; no allocation. Per tick with
 /// [`GainPolicy::EveryTick`]: one analytic Jacobian and one 4-state cold Riccati solve
 /// (8 x 8 Hamiltonian, hinted by the previous tick).
+///
+/// # Example
+/// The paper's default design (eq. 25 re-solved every tick) on the injection axis, a tick
+/// every 0.5 ms over the first 50 ms of profile vd1 (docs/model.md section 8), the plant
+/// simulated by RK4 in five 0.1 ms steps per tick:
+/// ```
+/// use imm_core::reference::vd1;
+/// use imm_core::{Design, GainPolicy, ImmParams, ImmServo, RobustTracker, rk4_substeps};
+/// use nalgebra::Vector1;
+///
+/// let axis = ImmServo::new(ImmParams::<f64>::default())?;
+/// let design = Design { policy: GainPolicy::EveryTick, ..Design::paper_default() };
+/// let mut ctrl = RobustTracker::new(axis, design)?;
+/// let (profile, ts) = (vd1::<f64>(), 5e-4);
+/// let mut x = ctrl.reference(&profile.sample(0.0)).x;
+/// let mut worst_v = 0.0f64; // largest |v - v_d| [m/s]
+/// for k in 0..100 {
+///     let r = ctrl.reference(&profile.sample(k as f64 * ts));
+///     let out = ctrl.update(&x, &r);
+///     assert!(out.status.measurement_ok && !out.status.riccati_failed());
+///     assert!((0.0..=3.14).contains(&out.u)); // the drive limit of eq. (3), volts
+///     worst_v = worst_v.max((x[3] - r.x[3]).abs());
+///     x = rk4_substeps(&axis, &x, &Vector1::new(out.u), ts, 5);
+/// }
+/// // Tracking within 0.1 % of the 40 mm/s of vd1's first stage (this run: 1.5e-5 m/s).
+/// const TRACKING_V: f64 = 4e-5;
+/// assert!(worst_v < TRACKING_V, "{worst_v}");
+/// # Ok::<(), Box<dyn core::error::Error>>(())
+/// ```
 #[derive(Clone, Copy, Debug)]
 pub struct RobustTracker<T> {
     model: ImmServo<T>,
@@ -42,10 +69,10 @@ pub struct RobustTracker<T> {
     gain: SMatrix<T, 1, 4>,
     h: SMatrix<T, 4, 4>,
     /// The warm policy's refinement state (factorisation carried between ticks).
-    refiner: Refiner<T, 4, { lyapunov_unknowns(4) }>,
+    refiner: Refiner<T, 4>,
     /// What the solving policies' last cold solve leaves for the next (QR shifts, the
     /// eigenvector of min eig H).
-    hints: SolveHints<T, 4, { lyapunov_unknowns(4) }>,
+    hints: SolveHints<T, 4>,
     schedule: GainSchedule<T>,
     u_prev: T,
     ticks: u64,
@@ -232,7 +259,9 @@ impl<T: Real> RobustTracker<T> {
         let (mut residual, mut min_eig) = (nan, nan);
         let solved = match self.design.policy {
             GainPolicy::EveryTick => Some(self.solve_tick(x)),
-            GainPolicy::EveryK { k } if tick % u64::from(k.max(1)) == 0 => Some(self.solve_tick(x)),
+            GainPolicy::EveryK { k } if tick.is_multiple_of(u64::from(k.max(1))) => {
+                Some(self.solve_tick(x))
+            }
             GainPolicy::Warm => Some(self.refine_at(x)),
             _ => None,
         };
@@ -349,7 +378,7 @@ impl<T: Real> RobustTracker<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::GainPolicy;
+    use crate::control::design::GainPolicy;
     use crate::plant::ImmParams;
     use proptest::prelude::*;
 
@@ -362,7 +391,7 @@ mod tests {
         t.reference(&FlatSample { y: [0.05, v, 0.0, 0.0, 0.0] })
     }
 
-    /// model.md section 6: SI gain ~ [0.0475 V/(rad/s), 2.30e-5 V/Pa, 30.0 V/m, 174 V/(m/s)]
+    /// docs/model.md section 6: SI gain ~ [0.0475 V/(rad/s), 2.30e-5 V/Pa, 30.0 V/m, 174 V/(m/s)]
     /// (3 significant digits quoted, hence 1 % tolerance).
     #[test]
     fn memory_footprint() {
@@ -373,8 +402,8 @@ mod tests {
             "RobustTracker<f64> {} B, <f32> {} B; Refiner<f64, 4> {} B, <f64, 8> {} B",
             core::mem::size_of::<RobustTracker<f64>>(),
             core::mem::size_of::<RobustTracker<f32>>(),
-            core::mem::size_of::<Refiner<f64, 4, { lyapunov_unknowns(4) }>>(),
-            core::mem::size_of::<Refiner<f64, 8, { lyapunov_unknowns(8) }>>()
+            core::mem::size_of::<Refiner<f64, 4>>(),
+            core::mem::size_of::<Refiner<f64, 8>>()
         );
         assert!(core::mem::size_of::<RobustTracker<f32>>() <= 4096);
     }
@@ -389,7 +418,7 @@ mod tests {
         }
     }
 
-    /// f32 design: gain within 1e-3 relative of f64 (model.md section 6).
+    /// f32 design: gain within 1e-3 relative of f64 (docs/model.md section 6).
     #[test]
     fn f32_design_gain_close_to_f64() {
         let t32 = RobustTracker::new(

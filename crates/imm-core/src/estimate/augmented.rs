@@ -1,7 +1,6 @@
 //! The injection axis with the load force as a state.
 
-use crate::jacobian::Linearization;
-use crate::plant::{ImmServo, Plant, PlantScalar};
+use crate::plant::{ImmServo, Linearization, Plant, PlantScalar};
 use crate::scalar::Real;
 use nalgebra::{SMatrix, SVector};
 
@@ -43,8 +42,8 @@ impl<T: Real> Plant<T, 5, 1> for LoadAugmented<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::jacobian::auto_jacobian;
     use crate::plant::ImmParams;
+    use crate::plant::auto_jacobian;
     use nalgebra::Vector1;
 
     #[test]

@@ -200,7 +200,7 @@ impl<T: Real> KalmanDesign<T> {
 ///
 /// Per tick: predict with one RK4 step of the nonlinear augmented model over `ts` at the
 /// applied input, then correct with the measured sensors, `z += L (y - C z)`. The gain is
-/// constant (the linearisation changes little over the stroke, model.md section 6); the
+/// constant (the linearisation changes little over the stroke, docs/model.md section 6); the
 /// prediction is nonlinear, so the estimate is exact for a noise-free, exact model.
 #[derive(Clone, Copy, Debug)]
 pub struct LoadObserver<T> {
@@ -262,7 +262,7 @@ impl<T: Real> LoadObserver<T> {
         let p = sol.x;
         let pct = p * cm.transpose();
         let innov = cm * pct + v;
-        let l_s = crate::sampled::linsolve::solve(&innov, &pct.transpose())
+        let l_s = crate::linalg::lu::solve(&innov, &pct.transpose())
             .map(|m| m.transpose())
             .ok_or(EstimatorError::Dare(DareError::Singular))?;
         // Physical gain: z = T5 zs, ys = y / T  =>  L = T5 L_s T^-1 (unmeasured columns zero).

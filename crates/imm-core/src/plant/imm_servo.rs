@@ -1,7 +1,7 @@
 //! The injection axis: servo motor, gear pump, hydraulic cylinder (model (7), corrected).
 
-use super::{ImmParams, ParameterError, Plant, PlantScalar};
-use crate::jacobian::Linearization;
+use super::ode::{Linearization, Plant, PlantScalar};
+use super::params::{ImmParams, ParameterError};
 use crate::scalar::Real;
 use nalgebra::{SMatrix, SVector};
 

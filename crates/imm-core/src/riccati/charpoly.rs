@@ -35,7 +35,7 @@
 //! once), but the `f32` solves run on the drive, whose flash budget has 1.2 KiB left, and
 //! whose every-tick policies take the previous tick's eigenvalues as shifts anyway.
 
-use super::schur::Sq;
+use crate::linalg::hessenberg::Sq;
 use crate::scalar::Real;
 use nalgebra::Complex;
 
@@ -383,10 +383,11 @@ pub(crate) fn stable_eigenvalues<T: Real, const N: usize, const K: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::schur::{self, Hints};
-    use super::super::{hamiltonian, hinf_quadratic, lqr_quadratic};
     use super::*;
+    use crate::linalg::hessenberg::hessenberg;
+    use crate::linalg::schur::{self, Hints};
     use crate::plant::{ImmParams, ImmServo};
+    use crate::riccati::{hamiltonian, hinf_quadratic, lqr_quadratic};
     use crate::scaling::StateScaling;
     use nalgebra::{SMatrix, SVector};
     extern crate std;
@@ -524,7 +525,7 @@ mod tests {
             row[i] = 1.0;
         }
         let hnorm = hamiltonian::build(&bal, &mut h);
-        schur::hessenberg(&mut h, &mut z, true);
+        hessenberg(&mut h, &mut z, true);
         (h, z, hnorm)
     }
 

@@ -14,7 +14,7 @@
 //! `4 x 4` each, and `D = X1^-T F X1^-1`.
 //!
 //! Cost: four `N x N` products and at most `N(N+1)/2` tiny block solves, against the `N(N+1)/2`-square LU of
-//! the packed Lyapunov operator that `newton::LyapLu` factorises. At `N = 4` that is about
+//! the packed Lyapunov operator that `linalg::lyapunov::LyapLu` factorises. At `N = 4` that is about
 //! 1.6k instructions per equation instead of 4.7k for the factorisation and two solves
 //! (callgrind). Measured agreement with the factorised solve on 200 random cold solves:
 //! within `1e3 eps / rcond(X1)^2`, at worst 1.9e-12 (test
@@ -31,8 +31,9 @@
 //! the closed loop up to that rounding; the guarded step (the residual must fall) and the
 //! Lyapunov certificate (computed on the true `Ac`) check the result.
 
-use super::newton::{Certificate, Residual, guarded_step, hurwitz_certificate};
-use super::sylvester::block_sylvester;
+use super::certificate::{Certificate, hurwitz_certificate};
+use super::newton::{Residual, guarded_step};
+use crate::linalg::block_sylvester;
 use crate::scalar::{Real, frobenius};
 use nalgebra::{Complex, SMatrix};
 
@@ -86,7 +87,7 @@ impl<T: Real, const N: usize> EigenBasis<T, N> {
 /// closed form for a `2 x 2` and a `1 x 1` block (its determinant is `(a + l)^2 + b^2` for
 /// the pair `a +- i b` and the real `l`, never small next to the pivot sizes), the same for a
 /// pair's own block (symmetric `F`: three unknowns, determinant `4 |l|^2`), and
-/// [`super::sylvester::block_sylvester`] for two different `2 x 2` blocks.
+/// [`block_sylvester`] for two different `2 x 2` blocks.
 fn block_diagonal_lyapunov<T: Real, const N: usize>(
     lam: &SMatrix<T, N, N>,
     pair: &[bool; N],
@@ -172,6 +173,9 @@ fn block_diagonal_lyapunov<T: Real, const N: usize>(
 /// `tol ||X||_F`, or an accurate step did not lower the residual (refinement stops at the
 /// first rejected step, as in `newton::refine`). Not done means that the eigenbasis solve
 /// was not accurate enough for the next step: the factorised Newton step takes over.
+///
+/// A loop of its own beside `newton::refine` (which names the reason): the same guarded step,
+/// another operator and another acceptance rule for the first step.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn refine<T: Real, const N: usize>(
     eb: &EigenBasis<T, N>,
@@ -213,7 +217,7 @@ pub(crate) fn refine<T: Real, const N: usize>(
 }
 
 /// The Lyapunov certificate of `ac` (the closed loop of the basis's `X`) from the eigenbasis
-/// solve of `Ac^T P + P Ac = -I`, if `newton::hurwitz_certificate` accepts it.
+/// solve of `Ac^T P + P Ac = -I`, if `certificate::hurwitz_certificate` accepts it.
 pub(crate) fn certificate<T: Real, const N: usize>(
     eb: &EigenBasis<T, N>,
     ac: &SMatrix<T, N, N>,
@@ -224,10 +228,12 @@ pub(crate) fn certificate<T: Real, const N: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::hamiltonian::Balanced;
-    use super::super::newton::{LyapLu, residual};
-    use super::super::{EigenSolution, Options, eigen_solution, hamiltonian, lqr_quadratic};
     use super::*;
+    use crate::linalg::lyapunov::LyapLu;
+    use crate::riccati::hamiltonian::{self, Balanced};
+    use crate::riccati::newton::residual;
+    use crate::riccati::pipeline::{EigenSolution, eigen_solution};
+    use crate::riccati::{Options, lqr_quadratic};
     use crate::scalar::frobenius;
     extern crate std;
 

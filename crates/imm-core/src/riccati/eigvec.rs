@@ -6,8 +6,9 @@
 //! eigenvalue gives the column `v`; a complex pair gives the two real columns `Re v`, `Im v`,
 //! which span the same 2-dimensional invariant subspace. Columns are normalised to unit length.
 
-use super::RiccatiError;
-use super::schur::{Eigs, Sq};
+use super::error::RiccatiError;
+use crate::linalg::hessenberg::Sq;
+use crate::linalg::schur::Eigs;
 use crate::scalar::Real;
 use nalgebra::{Complex, SMatrix};
 

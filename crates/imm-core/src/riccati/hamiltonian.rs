@@ -6,8 +6,8 @@
 //! chosen as in LAPACK `xGEBAL`, equalising the 1-norms of the parts of `H` that grow with `d_i`
 //! (column `i`, row `N+i`) and those that shrink (row `i`, column `N+i`).
 
-use super::schur::Sq;
-use crate::scalar::{Real, c};
+use crate::linalg::hessenberg::Sq;
+use crate::scalar::{Real, all_finite, c};
 use nalgebra::{SMatrix, SVector};
 
 /// The balanced data and the balancing diagonal.
@@ -16,6 +16,42 @@ pub(crate) struct Balanced<T, const N: usize> {
     pub s: SMatrix<T, N, N>,
     pub q: SMatrix<T, N, N>,
     pub d: SVector<T, N>,
+}
+
+impl<T: Real, const N: usize> Balanced<T, N> {
+    /// `(A, S, Q)` scaled with a given power-of-two diagonal `d` (an exact similarity,
+    /// whatever data `d` was chosen for: a control tick reuses an earlier tick's). `None` if
+    /// not finite.
+    pub(crate) fn with_diagonal(
+        d: SVector<T, N>,
+        a: &SMatrix<T, N, N>,
+        s: &SMatrix<T, N, N>,
+        q: &SMatrix<T, N, N>,
+    ) -> Option<Self> {
+        // Powers of two: multiplying by the reciprocals is exact, as dividing is.
+        let dinv = d.map(|v| T::one() / v);
+        let bal = Balanced {
+            a: SMatrix::from_fn(|i, j| a[(i, j)] * (d[j] * dinv[i])),
+            s: SMatrix::from_fn(|i, j| s[(i, j)] * (dinv[i] * dinv[j])),
+            q: SMatrix::from_fn(|i, j| q[(i, j)] * d[i] * d[j]),
+            d,
+        };
+        let ok = all_finite(&bal.a) && all_finite(&bal.s) && all_finite(&bal.q);
+        if ok { Some(bal) } else { None }
+    }
+
+    /// The balanced form `D X D` of an `X` of the unbalanced data (exact).
+    pub(crate) fn balance_x(&self, x: &SMatrix<T, N, N>) -> SMatrix<T, N, N> {
+        let d = &self.d;
+        SMatrix::from_fn(|i, j| x[(i, j)] * d[i] * d[j])
+    }
+
+    /// The unbalanced `D^-1 Xb D^-1` of a balanced `xb` (exact).
+    pub(crate) fn unbalance_x(&self, xb: &SMatrix<T, N, N>) -> SMatrix<T, N, N> {
+        // Powers of two: multiplying by the reciprocals is exact, as dividing is.
+        let dinv = self.d.map(|v| T::one() / v);
+        SMatrix::from_fn(|i, j| xb[(i, j)] * (dinv[i] * dinv[j]))
+    }
 }
 
 /// Symplectic power-of-two balancing of `(A, S, Q)`.

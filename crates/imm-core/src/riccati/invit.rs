@@ -49,7 +49,7 @@
 //! For `f64` only (the drive's `f32` solves link none of it; see [`applies`]).
 
 use super::eigvec::StableBasis;
-use super::schur::{Reflectors, Sq};
+use crate::linalg::hessenberg::{Reflectors, Sq};
 use crate::scalar::{Real, c};
 use nalgebra::Complex;
 
@@ -467,14 +467,17 @@ fn eigenpair<V: Vector<T, K>, T: Real, const K: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::hamiltonian::Balanced;
-    use super::super::{
-        ColdSolve, RiccatiError, charpoly, finish, from_basis, schur, solve_care, sym,
-    };
-    use super::super::{Options, eigen_solution, hamiltonian, hinf_quadratic, lqr_quadratic};
     use super::*;
+    use crate::linalg::hessenberg::{self, hessenberg, hessenberg_reflectors};
+    use crate::linalg::schur;
     use crate::plant::{ImmParams, ImmServo};
+    use crate::riccati::hamiltonian::{self, Balanced};
+    use crate::riccati::pipeline::{ColdSolve, eigen_solution, finish, from_basis};
+    use crate::riccati::{
+        Options, RiccatiError, charpoly, hinf_quadratic, lqr_quadratic, solve_care,
+    };
     use crate::scalar::frobenius;
+    use crate::scalar::sym;
     use crate::scaling::StateScaling;
     use nalgebra::{SMatrix, SVector};
     extern crate std;
@@ -674,8 +677,8 @@ mod tests {
         let bal = hamiltonian::balance(&a, &s, &q);
         let mut h: Sq<f64, 4> = [[0.0; 4]; 4];
         let hnorm = hamiltonian::build(&bal, &mut h);
-        let mut z = schur::Reflectors::new();
-        schur::hessenberg_reflectors(&mut h, &mut z);
+        let mut z = hessenberg::Reflectors::new();
+        hessenberg_reflectors(&mut h, &mut z);
         let shifts = charpoly::stable_eigenvalues::<f64, 2, 4>(&h, hnorm).unwrap();
         assert!(shifts.iter().all(|l| l.im == 0.0), "{shifts:?}");
         let good = stable_basis::<f64, 2, 4>(&h, &z, &shifts, hnorm, 1e-9).unwrap();
@@ -741,7 +744,7 @@ mod tests {
             row[i] = 1.0;
         }
         let hnorm = hamiltonian::build(&bal, &mut h);
-        schur::hessenberg(&mut h, &mut z, true);
+        hessenberg(&mut h, &mut z, true);
         let shifts = charpoly::stable_eigenvalues::<f64, 4, 8>(&h, hnorm).unwrap();
         let inv_sub: [f64; 8] =
             core::array::from_fn(|i| if i == 0 { 0.0 } else { 1.0 / h[i][i - 1] });

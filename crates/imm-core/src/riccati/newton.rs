@@ -1,19 +1,21 @@
-//! Residual, symmetric Lyapunov solver and guarded Newton-Kleinman refinement.
+//! The Riccati residual and guarded Newton-Kleinman refinement (step 7 of `solve_care`).
 //!
 //! The Newton step is taken in correction form: with `Ac = A - S X` and the residual
 //! `R(X) = A^T X + X A - X S X + Q`, solve `Ac^T D + D Ac = -R(X)` and set `X+ = X + D`
 //! (then `R(X+) = -D S D`: quadratic convergence). The Lyapunov equation is solved as the
-//! symmetric-vectorised `N(N+1)/2` linear system (LU with partial pivoting on a fixed buffer
-//! of exactly that size, a compile-time constant per `N`). In the cold start, once a correction
+//! symmetric-vectorised `N(N+1)/2` linear system (`linalg::lyapunov`: LU with partial pivoting
+//! on a fixed buffer of exactly that size, a compile-time constant per `N`). In the cold start, once a correction
 //! is below `sqrt(eps) ||X||`, the next step may reuse that factorisation (a chord step, see
 //! [`refine`]).
 //!
-//! The warm start's Hurwitz test of `A - S X0` is a Lyapunov certificate
-//! ([`hurwitz_certificate`]) that reuses the first Newton step's factorisation; the cold start
+//! The warm start's Hurwitz test of `A - S X0` is a Lyapunov certificate (module
+//! `certificate`, [`hurwitz_certificate`]) that reuses the first Newton step's factorisation; the cold start
 //! computes the same certificate opportunistically and carries it over to the final `X`
 //! ([`Certificate::max_re_bound`]).
 
-use crate::scalar::{Real, all_finite, frobenius};
+use super::certificate::{Certificate, NotCertified, hurwitz_certificate};
+use crate::linalg::lyapunov::LyapLu;
+use crate::scalar::{Real, all_finite, frobenius, sym};
 use nalgebra::SMatrix;
 
 /// A residual matrix, its relative size and the terms that size is relative to.
@@ -72,13 +74,6 @@ impl<T: Real, const N: usize> Residual<T, N> {
     }
 }
 
-/// `(M + M^T)/2`.
-#[inline]
-pub(crate) fn sym<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> SMatrix<T, N, N> {
-    let half = T::one() / (T::one() + T::one());
-    (m + m.transpose()) * half
-}
-
 /// `R = A^T X + X A - X S X + Q` and `||R||_F / (||Q||_F + 2||A^T X||_F + ||X S X||_F)`.
 pub(crate) fn residual<T: Real, const N: usize>(
     a: &SMatrix<T, N, N>,
@@ -93,321 +88,6 @@ pub(crate) fn residual<T: Real, const N: usize>(
     let den_qx = frobenius(q) + frobenius(&xsx);
     let rel = relative(frobenius(&r), den_qx + two * frobenius(&p));
     Residual { r, rel, atx: p, xsx, den_qx }
-}
-
-#[inline(always)]
-fn packed(i: usize, j: usize, n: usize) -> usize {
-    // Upper triangle, row by row: row i starts at i*n - i*(i-1)/2.
-    let (i, j) = if i <= j { (i, j) } else { (j, i) };
-    i * n - (i * i.saturating_sub(1)) / 2 + (j - i)
-}
-
-/// The LU factorisation with partial pivoting of the symmetric-vectorised Lyapunov operator
-/// `Y -> Ac^T Y + Y Ac` on the `MM = N(N+1)/2` packed unknowns, stored as the elimination
-/// record: step `col` interchanges rows `col` and `piv[col]`, then subtracts `l[col][r]` times
-/// row `col` from each row `r > col` (positions at that step, so [`LyapLu::solve`] replays the
-/// steps in order; stored by step, so that the replay reads contiguous rows); `U` on and above
-/// the diagonal of `u`, the reciprocals of its diagonal in `dinv`.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct LyapLu<T, const MM: usize> {
-    u: [[T; MM]; MM],
-    l: [[T; MM]; MM],
-    dinv: [T; MM],
-    piv: [usize; MM],
-}
-
-impl<T: Real, const MM: usize> LyapLu<T, MM> {
-    pub(crate) fn new() -> Self {
-        let zero = T::zero();
-        Self { u: [[zero; MM]; MM], l: [[zero; MM]; MM], dinv: [zero; MM], piv: [0; MM] }
-    }
-
-    /// Builds and factorises the operator of `ac` and solves `Ac^T Y_r + Y_r Ac = C_r` on the
-    /// way (the right-hand sides eliminated with the matrix). `None` if `N(N+1)/2 != MM`, the
-    /// operator is zero or not finite, a pivot is below `eps max|entry|` (numerically
-    /// singular) or a solution is not finite.
-    pub(crate) fn factor_solve<const N: usize, const R: usize>(
-        &mut self,
-        ac: &SMatrix<T, N, N>,
-        c: [&SMatrix<T, N, N>; R],
-    ) -> Option<[SMatrix<T, N, N>; R]> {
-        let mut b = pack::<T, N, MM, R>(c)?;
-        if !self.factor::<N, R>(ac, &mut b) {
-            return None;
-        }
-        self.back_substitute(&mut b);
-        unpack::<T, N, MM, R>(&b)
-    }
-
-    fn factor<const N: usize, const R: usize>(
-        &mut self,
-        ac: &SMatrix<T, N, N>,
-        b: &mut [[T; R]; MM],
-    ) -> bool {
-        if N * (N + 1) / 2 != MM {
-            return false;
-        }
-        let zero = T::zero();
-        let mut idx = [[0usize; N]; N];
-        for (i, r) in idx.iter_mut().enumerate() {
-            for (j, v) in r.iter_mut().enumerate() {
-                *v = packed(i, j, N).min(MM - 1);
-            }
-        }
-        let a = &mut self.u;
-        for row in a.iter_mut() {
-            *row = [zero; MM];
-        }
-        let mut row = 0usize;
-        for i in 0..N {
-            for j in i..N {
-                // Row `packed(i, j)`: the (i, j) entry of `Ac^T Y + Y Ac`.
-                let ar = &mut a[row.min(MM - 1)];
-                for k in 0..N {
-                    ar[idx[k][j]] += ac[(k, i)];
-                    ar[idx[i][k]] += ac[(k, j)];
-                }
-                row += 1;
-            }
-        }
-        let mut amax = zero;
-        for row in a.iter() {
-            for v in row.iter() {
-                let v = v.abs();
-                amax = if v > amax { v } else { amax };
-            }
-        }
-        if !(amax.finite() && amax > zero) {
-            return false;
-        }
-        let tiny = amax * T::EPSILON;
-        let l = &mut self.l;
-        for col in 0..MM {
-            let mut p = col;
-            let mut pv = a[col][col].abs();
-            for (r, row) in a.iter().enumerate().skip(col + 1) {
-                let v = row[col].abs();
-                if v > pv {
-                    pv = v;
-                    p = r;
-                }
-            }
-            if !(pv > tiny) {
-                return false;
-            }
-            self.piv[col] = p;
-            if p != col {
-                a.swap(p, col);
-                b.swap(p, col);
-            }
-            let (top, rest) = a.split_at_mut(col + 1);
-            let prow = &top[col];
-            let inv = T::one() / prow[col];
-            self.dinv[col] = inv;
-            let (btop, brest) = b.split_at_mut(col + 1);
-            let bc = btop[col];
-            let it = rest.iter_mut().zip(l[col][col + 1..].iter_mut()).zip(brest.iter_mut());
-            for ((row, lv), bv) in it {
-                let f = row[col] * inv;
-                *lv = f;
-                if f != zero {
-                    // Whole-row update (constant length, vectorised): the entries left of
-                    // `col` are never read again, so updating them too changes nothing.
-                    for (x, &pvv) in row.iter_mut().zip(prow.iter()) {
-                        *x -= f * pvv;
-                    }
-                    for (x, &v) in bv.iter_mut().zip(bc.iter()) {
-                        *x -= f * v;
-                    }
-                }
-            }
-        }
-        true
-    }
-
-    /// Solves `Ac^T Y_r + Y_r Ac = C_r` for `R` symmetric right-hand sides with the stored
-    /// factorisation (the elimination replayed on them). `None` if a solution is not finite.
-    pub(crate) fn solve<const N: usize, const R: usize>(
-        &self,
-        c: [&SMatrix<T, N, N>; R],
-    ) -> Option<[SMatrix<T, N, N>; R]> {
-        let mut b = pack::<T, N, MM, R>(c)?;
-        for col in 0..MM {
-            let p = self.piv[col];
-            if p != col {
-                b.swap(p, col);
-            }
-            let bc = b[col];
-            let lc = &self.l[col];
-            for r in col + 1..MM {
-                let f = lc[r];
-                for k in 0..R {
-                    b[r][k] -= f * bc[k];
-                }
-            }
-        }
-        self.back_substitute(&mut b);
-        unpack::<T, N, MM, R>(&b)
-    }
-
-    fn back_substitute<const R: usize>(&self, b: &mut [[T; R]; MM]) {
-        let u = &self.u;
-        for col in (0..MM).rev() {
-            let mut v = b[col];
-            for (cc, &f) in u[col].iter().enumerate().skip(col + 1) {
-                for (x, &bv) in v.iter_mut().zip(b[cc].iter()) {
-                    *x -= f * bv;
-                }
-            }
-            let inv = self.dinv[col];
-            for x in v.iter_mut() {
-                *x *= inv;
-            }
-            b[col] = v;
-        }
-    }
-}
-
-/// The packed upper triangles of `R` symmetric matrices, row `packed(i, j)` holding the
-/// `(i, j)` entries. `None` if `N(N+1)/2 != MM`.
-pub(crate) fn pack<T: Real, const N: usize, const MM: usize, const R: usize>(
-    c: [&SMatrix<T, N, N>; R],
-) -> Option<[[T; R]; MM]> {
-    if N * (N + 1) / 2 != MM {
-        return None;
-    }
-    let mut b = [[T::zero(); R]; MM];
-    let mut row = 0usize;
-    for i in 0..N {
-        for j in i..N {
-            for (br, cr) in b[row.min(MM - 1)].iter_mut().zip(c.iter()) {
-                *br = cr[(i, j)];
-            }
-            row += 1;
-        }
-    }
-    Some(b)
-}
-
-/// The symmetric matrices of packed solutions; `None` if one is not finite.
-pub(crate) fn unpack<T: Real, const N: usize, const MM: usize, const R: usize>(
-    b: &[[T; R]; MM],
-) -> Option<[SMatrix<T, N, N>; R]> {
-    let mut out = [SMatrix::<T, N, N>::zeros(); R];
-    for (r, y) in out.iter_mut().enumerate() {
-        let mut row = 0usize;
-        for i in 0..N {
-            for j in i..N {
-                let v = b[row.min(MM - 1)][r];
-                y[(i, j)] = v;
-                y[(j, i)] = v;
-                row += 1;
-            }
-        }
-        if !y.iter().all(|v| v.finite()) {
-            return None;
-        }
-    }
-    Some(out)
-}
-
-/// The Hurwitz certificate of `Ac` failed (the warm start is not known to be stabilising).
-pub(crate) struct NotCertified;
-
-/// A Lyapunov matrix: `P > 0` (proven) solving `(A - S X0)^T P + P (A - S X0) = -I` well
-/// enough for [`hurwitz_certificate`]. Used again for the `A - S X` of a nearby `X`.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Certificate<T, const N: usize> {
-    pub p: SMatrix<T, N, N>,
-}
-
-impl<T: Real, const N: usize> Certificate<T, N> {
-    /// `Some(b)` if `P` also proves `ac` Hurwitz, with `b < 0` an upper bound on the real
-    /// parts of its eigenvalues.
-    ///
-    /// `Ac^T P + P Ac = -(I - E)`; when `||E||_F` plus its rounding bound, `e`, is at most 1/2
-    /// ([`lyapunov_defect`]), every eigenpair `Ac v = l v` has
-    /// `2 Re(l) v* P v = -v* (I - E) v <= -(1 - e) |v|^2`, so
-    /// `Re l <= -(1 - e) / (2 ||P||_2) <= -(1 - e) / (2 ||P||_F)` (Lyapunov). The bound
-    /// returned is shrunk by `1 - 16 N eps` for the rounding of the norms (relative errors of
-    /// a few `N eps`).
-    pub fn max_re_bound(&self, ac: &SMatrix<T, N, N>) -> Option<T> {
-        let e = lyapunov_defect(ac, &self.p)?;
-        let two = T::one() + T::one();
-        let shrink = T::one() - T::of_f64(16.0 * N as f64) * T::EPSILON;
-        let b = -(T::one() - e) / (two * frobenius(&self.p)) * shrink;
-        if b.finite() && b < T::zero() { Some(b) } else { None }
-    }
-}
-
-/// `||E||_F` for `E = Ac^T P + P Ac + I` plus a bound on its rounding error,
-/// `2(N+2) eps ||Ac||_F ||P||_F`, if that is at most 1/2 (then `I - E > 0`).
-fn lyapunov_defect<T: Real, const N: usize>(
-    ac: &SMatrix<T, N, N>,
-    p: &SMatrix<T, N, N>,
-) -> Option<T> {
-    let m = ac.tr_mul(p);
-    let e = m + m.transpose() + SMatrix::<T, N, N>::identity();
-    let nf = T::of_f64(N as f64);
-    let two = T::one() + T::one();
-    let round = two * (nf + two) * T::EPSILON * frobenius(ac) * frobenius(p);
-    let e_bound = frobenius(&e) + round;
-    if e_bound <= T::one() / two { Some(e_bound) } else { None }
-}
-
-/// `Some(e_bound)` if `p`, a computed solution of `Ac^T P + P Ac = -I`, proves that `Ac` is
-/// Hurwitz (`e_bound`: `||E||_F` plus its rounding bound, see below).
-///
-/// Lyapunov's theorem: if `P > 0` and `Ac^T P + P Ac = -C` with `C > 0`, then for every
-/// eigenpair `Ac v = l v`, `2 Re(l) v* P v = -v* C v < 0`, so `Re l < 0`. With the computed
-/// `P` (exact as a floating-point matrix), `C = I - E` for `E = Ac^T P + P Ac + I`, and `C > 0`
-/// whenever `||E||_2 <= ||E||_F < 1`. The test asks for `||E||_F` plus a bound on its rounding
-/// error, `2(N+2) eps ||Ac||_F ||P||_F`, to be at most `1/2`, and for `P - delta I` to have a
-/// Cholesky factorisation, with `delta = 2 N (N+1) eps max_i P_ii` at least Demmel's bound on
-/// the backward error of floating-point Cholesky (so `P > 0` itself is proven, not just a
-/// perturbation of it). The converse direction only matters for efficiency: a Hurwitz `Ac`
-/// whose `P` is too ill-conditioned to certify is simply reported as not certified.
-pub(crate) fn hurwitz_certificate<T: Real, const N: usize>(
-    ac: &SMatrix<T, N, N>,
-    p: &SMatrix<T, N, N>,
-) -> Option<T> {
-    let e_bound = lyapunov_defect(ac, p)?;
-    let mut dmax = T::zero();
-    for i in 0..N {
-        if p[(i, i)] > dmax {
-            dmax = p[(i, i)];
-        }
-    }
-    let nf = T::of_f64(N as f64);
-    let two = T::one() + T::one();
-    let delta = two * nf * (nf + T::one()) * T::EPSILON * dmax;
-    if cholesky_pd(p, delta) { Some(e_bound) } else { None }
-}
-
-/// `true` if the Cholesky factorisation of `P - delta I` (symmetric `P`) runs with positive
-/// pivots.
-pub(crate) fn cholesky_pd<T: Real, const N: usize>(p: &SMatrix<T, N, N>, delta: T) -> bool {
-    let mut l = [[T::zero(); N]; N];
-    for j in 0..N {
-        let mut d = p[(j, j)] - delta;
-        for v in l[j].iter().take(j) {
-            d -= *v * *v;
-        }
-        if !(d > T::zero() && d.finite()) {
-            return false;
-        }
-        let dj = d.sqrt();
-        let inv = T::one() / dj;
-        l[j][j] = dj;
-        for i in j + 1..N {
-            let mut v = p[(i, j)];
-            for k in 0..j {
-                v -= l[i][k] * l[j][k];
-            }
-            l[i][j] = v * inv;
-        }
-    }
-    true
 }
 
 /// Up to `steps` guarded Newton-Kleinman steps on `x` (whose residual is `res`): a step is kept
@@ -428,6 +108,14 @@ pub(crate) fn cholesky_pd<T: Real, const N: usize>(p: &SMatrix<T, N, N>, delta: 
 /// set, and [`Certificate::max_re_bound`] then proves the final closed loop Hurwitz without
 /// an eigenvalue computation. With `certify` (the warm start) the certificate is required:
 /// [`NotCertified`] is returned if it fails (it is computed on its own if no step ran).
+///
+/// The crate's two other correction loops share this one's step ([`guarded_step`]) but not
+/// its operator or stop rule, so they stay separate loops: `eigenbasis::refine` (the cold
+/// solve's first steps, in the eigenvector basis: 1.6k instructions per Lyapunov solve against
+/// 4.7k for this loop's factorisation and two solves, callgrind, see there) and
+/// `tick::kept::KeptOperator::chord` (chord steps with an operator inverted on an earlier
+/// tick, stopped at a residual target: the `warm` item of `scripts/profile_riccati.sh`, 3,953
+/// instructions per solve, against 12,113 for `warm_newton`'s factorised steps).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn refine<T: Real, const N: usize>(
     a: &SMatrix<T, N, N>,
@@ -537,20 +225,6 @@ fn refine_m<T: Real, const N: usize, const MM: usize>(
     Ok(kept)
 }
 
-/// The partial-pivoting choice for column `col`: the row `>= col` with the largest `|a[(r, col)]|`
-/// and that magnitude.
-fn pivot<T: Real, const N: usize>(a: &SMatrix<T, N, N>, col: usize) -> (usize, T) {
-    let mut p = col;
-    let mut pv = a[(col, col)].abs();
-    for r in col + 1..N {
-        if a[(r, col)].abs() > pv {
-            pv = a[(r, col)].abs();
-            p = r;
-        }
-    }
-    (p, pv)
-}
-
 /// `x <- sym(x + d)` and `res` <- its residual, if that is finite and lowers the relative
 /// residual `res` of `x`; `false` leaves both unchanged (the guard of every refinement step).
 pub(crate) fn guarded_step<T: Real, const N: usize>(
@@ -574,72 +248,10 @@ pub(crate) fn guarded_step<T: Real, const N: usize>(
     true
 }
 
-/// Inverse by LU with partial pivoting. `None` if a pivot is zero or the result not finite.
-/// The substitutions run on all `N` columns of the right-hand side `P` at once (row
-/// operations of length `N`, multiplying by the pivots' reciprocals): `N` independent chains
-/// that overlap, where one column after the other would wait on each division in turn.
-pub(crate) fn inverse<T: Real, const N: usize>(m: &SMatrix<T, N, N>) -> Option<SMatrix<T, N, N>> {
-    let mut a = *m;
-    let mut perm = [0usize; N];
-    for (i, p) in perm.iter_mut().enumerate() {
-        *p = i;
-    }
-    let mut inv_diag = [T::zero(); N];
-    for col in 0..N {
-        let (p, pv) = pivot(&a, col);
-        if !(pv > T::zero()) {
-            return None;
-        }
-        if p != col {
-            a.swap_rows(p, col);
-            perm.swap(p, col);
-        }
-        let inv = T::one() / a[(col, col)];
-        inv_diag[col] = inv;
-        for r in col + 1..N {
-            let f = a[(r, col)] * inv;
-            a[(r, col)] = f;
-            for cc in col + 1..N {
-                let v = a[(col, cc)];
-                a[(r, cc)] -= f * v;
-            }
-        }
-    }
-    // Rows of X with L U X = P: row i of P is e_{perm[i]}.
-    let mut x = [[T::zero(); N]; N];
-    for (row, &p) in x.iter_mut().zip(perm.iter()) {
-        row[p] = T::one();
-    }
-    for i in 1..N {
-        let (done, rest) = x.split_at_mut(i);
-        for (j, xj) in done.iter().enumerate() {
-            let l = a[(i, j)];
-            for (v, &w) in rest[0].iter_mut().zip(xj.iter()) {
-                *v -= l * w;
-            }
-        }
-    }
-    for i in (0..N).rev() {
-        let (head, tail) = x.split_at_mut(i + 1);
-        let xi = &mut head[i];
-        for (j, xj) in tail.iter().enumerate() {
-            let u = a[(i, i + 1 + j)];
-            for (v, &w) in xi.iter_mut().zip(xj.iter()) {
-                *v -= u * w;
-            }
-        }
-        for v in xi.iter_mut() {
-            *v *= inv_diag[i];
-        }
-    }
-    let out = SMatrix::<T, N, N>::from_fn(|i, k| x[i][k]);
-    if out.iter().all(|v| v.finite()) { Some(out) } else { None }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::riccati::schur::eigenvalues;
+    use crate::linalg::schur::eigenvalues;
 
     fn solve_p<const N: usize, const MM: usize>(
         ac: &SMatrix<f64, N, N>,

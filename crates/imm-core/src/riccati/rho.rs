@@ -1,6 +1,9 @@
 //! The quadratic terms of the LQR and H-infinity forms, and the bisection for `rho*`.
 
-use super::{Options, RhoBracket, RiccatiError, solve_care};
+use super::error::RiccatiError;
+use super::options::{Options, RhoBracket};
+use super::solve::solve_care;
+use super::validate::validate;
 use crate::scalar::{Real, all_finite, c};
 use nalgebra::SMatrix;
 
@@ -87,7 +90,7 @@ pub fn min_rho<T: Real, const N: usize, const M: usize, const L: usize>(
     }
     // Validate everything once, so that a data error is reported instead of "infeasible".
     let s1 = hinf_quadratic(b, r, T::one(), n)?;
-    super::validate(a, &s1, q, opts)?;
+    validate(a, &s1, q, opts)?;
     let psd = T::EPSILON * c(1000.0);
     let feasible = |rho: T| -> bool {
         let Ok(s) = hinf_quadratic(b, r, rho, n) else {

@@ -1,7 +1,7 @@
 //! The discrete-time algebraic Riccati equation by the structure-preserving doubling algorithm.
 
-use super::linsolve::solve;
-use crate::scalar::{Real, all_finite, c};
+use crate::linalg::lu::solve;
+use crate::scalar::{Real, all_finite, c, sym};
 use nalgebra::SMatrix;
 
 /// Options of [`solve_dare`].
@@ -90,17 +90,6 @@ pub struct DareSolution<T, const N: usize, const M: usize> {
     pub iterations: u32,
 }
 
-fn symmetrise<T: Real, const N: usize>(m: &mut SMatrix<T, N, N>) {
-    let h = c::<T>(0.5);
-    for i in 0..N {
-        for j in i + 1..N {
-            let v = (m[(i, j)] + m[(j, i)]) * h;
-            m[(i, j)] = v;
-            m[(j, i)] = v;
-        }
-    }
-}
-
 fn norm1<T: Real, const R: usize, const C: usize>(m: &SMatrix<T, R, C>) -> T {
     (0..C)
         .map(|j| m.column(j).iter().fold(T::zero(), |s, v| s + v.abs()))
@@ -182,7 +171,7 @@ pub fn solve_dare<T: Real, const N: usize, const M: usize>(
     let id = SMatrix::<T, N, N>::identity();
     let mut a = *phi;
     let mut g = gamma * r_chol.solve(&gamma.transpose());
-    symmetrise(&mut g);
+    g = sym(&g);
     let mut h = *q;
     let mut converged = false;
     let mut iterations = 0;
@@ -193,10 +182,10 @@ pub fn solve_dare<T: Real, const N: usize, const M: usize>(
         let w_g = solve(&w, &g).ok_or(DareError::Singular)?;
         let h_next = h + a.transpose() * h * w_a;
         g += a * w_g * a.transpose();
-        symmetrise(&mut g);
+        g = sym(&g);
         a *= w_a;
         let mut h_next = h_next;
-        symmetrise(&mut h_next);
+        h_next = sym(&h_next);
         if !(all_finite(&h_next) && all_finite(&g) && all_finite(&a)) {
             return Err(DareError::NotConverged);
         }
@@ -216,7 +205,7 @@ pub fn solve_dare<T: Real, const N: usize, const M: usize>(
         let acl = phi - gamma * best.gain;
         let Some(dx) = stein(&acl, &best.res) else { break };
         let mut xn = best.x + dx;
-        symmetrise(&mut xn);
+        xn = sym(&xn);
         match residual_of(phi, gamma, q, r, &xn) {
             Some(c) if c.rel < best.rel => best = c,
             _ => break,
@@ -257,7 +246,7 @@ fn residual_of<T: Real, const N: usize, const M: usize>(
     let gain: SMatrix<T, M, N> = solve(&den, &gxp)?;
     let ptxp = phi.transpose() * x * phi;
     let mut res = ptxp - x - gxp.transpose() * gain + q;
-    symmetrise(&mut res);
+    res = sym(&res);
     let scale = q.norm() + x.norm() + ptxp.norm();
     let rel = if scale > T::zero() { res.norm() / scale } else { res.norm() };
     (all_finite(&gain) && rel.finite()).then_some(Residual { x: *x, gain, res, rel })

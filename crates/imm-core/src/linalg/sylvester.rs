@@ -2,6 +2,13 @@
 //! quasi-triangular or block-diagonal matrix, as the Lyapunov solvers meet them block by
 //! block (Bartels-Stewart on a real Schur form in `imm-sim`'s `riccati_dyn`, the eigenvector
 //! basis of the cold solve in the private module `riccati::eigenbasis`).
+//!
+//! Algorithm: the Kronecker form, of runtime size `p q <= 4`, by Gaussian elimination with
+//! complete pivoting (not [`super::lu`]'s partial pivoting on compile-time sizes: the size here
+//! is known only at run time, and the block systems are the nearly singular ones when two
+//! eigenvalues nearly cancel, `l_i + m_j ~ 0`). Accuracy: backward stable; the forward error
+//! grows with `1 / min |l_i + m_j|` over the blocks' eigenvalues. Cost: at most 30
+//! multiply-adds and 4 divisions for the elimination of a `4 x 4` system.
 
 use crate::scalar::Real;
 

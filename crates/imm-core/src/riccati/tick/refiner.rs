@@ -1,6 +1,6 @@
-//! Warm-started refinement with memory: the control-tick form of [`refine_care`](super::refine_care).
+//! Warm-started refinement with memory: the control-tick form of [`refine_care`](crate::riccati::refine_care).
 //!
-//! Consecutive control ticks solve nearly the same Riccati equation. [`refine_care`](super::refine_care) starts
+//! Consecutive control ticks solve nearly the same Riccati equation. [`refine_care`](crate::riccati::refine_care) starts
 //! from the previous tick's `X` but still factorises a new Lyapunov operator (the Newton step,
 //! `N(N+1)/2`-square LU) and certifies the closed loop from scratch. A [`Refiner`] also keeps
 //! what that work produced: the balancing, the inverse of the last Lyapunov operator (from its
@@ -56,13 +56,17 @@
 //! prints the worst forward error against cold solves along a stroke, its reversal and noisy
 //! operating points.
 
-use super::hamiltonian::{self, Balanced};
-use super::newton::{
-    Certificate, LyapLu, Residual, guarded_step, hurwitz_certificate, pack, residual, sym, unpack,
-};
-use super::{Options, RiccatiError, Solution, ValidWeights, accept, solve_care, validate_with};
-use crate::scalar::{Real, all_finite, c, frobenius};
-use nalgebra::{SMatrix, SVector};
+use super::kept::{ChordStop, Inverse, KeptOperator, kept_impls};
+use crate::linalg::LyapunovSize;
+use crate::riccati::error::RiccatiError;
+use crate::riccati::hamiltonian::{self, Balanced};
+use crate::riccati::newton::{Residual, residual};
+use crate::riccati::options::{Options, Solution};
+use crate::riccati::pipeline::accept;
+use crate::riccati::solve::solve_care;
+use crate::riccati::validate::{ValidWeights, validate_with};
+use crate::scalar::{Real, c, sym};
+use nalgebra::{Const, SMatrix, SVector};
 
 /// Chord steps end once the relative residual is at most this fraction of `residual_tol`.
 pub const CHORD_TARGET_FRACTION: f64 = 1.0 / 64.0;
@@ -76,13 +80,7 @@ pub const MAX_CHORD_STEPS: u8 = 4;
 /// rate is then too slow to be cheaper than a Newton step).
 pub const CHORD_REFRESH: f64 = 0.1;
 
-/// The number of unknowns `N(N+1)/2` of the symmetric Lyapunov equation, the third parameter
-/// of [`Refiner`]: `Refiner<f64, 4, { lyapunov_unknowns(4) }>`.
-pub const fn lyapunov_unknowns(n: usize) -> usize {
-    n * (n + 1) / 2
-}
-
-/// What a [`Refiner`] call did (besides the solution's [`Diagnostics`](super::Diagnostics)).
+/// What a [`Refiner`] call did (besides the solution's [`Diagnostics`](crate::riccati::Diagnostics)).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RefineKind {
     /// Chord steps with the stored factorisation only.
@@ -93,122 +91,13 @@ pub enum RefineKind {
     Cold,
 }
 
-/// When [`KeptOperator::chord`] stops: after `max_steps`, at a residual `<= target`, or at a
-/// correction `<= refine_tol ||X||_F`; a residual ratio above `refresh_ratio` (if any) asks
-/// for a refresh.
-pub(crate) struct ChordStop<T> {
-    pub max_steps: u8,
-    pub target: T,
-    pub refresh_ratio: Option<T>,
-    pub refine_tol: T,
-}
-
-/// A Lyapunov operator kept between solves: the balancing `D` it belongs to, the inverse of
-/// the packed operator `Y -> Ac0^T Y + Y Ac0` (from its LU, one solve per column: a chord step
-/// is one product) and its Lyapunov matrix `P` (a proven `P > 0`). Shared by [`Refiner`] and
-/// [`solve_care_hinted`](super::solve_care_hinted).
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct KeptOperator<T, const N: usize, const MM: usize> {
-    d: SVector<T, N>,
-    linv: [[T; MM]; MM],
-    cert: Certificate<T, N>,
-}
-
-impl<T: Real, const N: usize, const MM: usize> KeptOperator<T, N, MM> {
-    /// The operator of `Ac = Ab - Sb Xb` (balanced data `bal`): factorised, certified and
-    /// inverted; with `res` (the residual of `xb`), the Newton step the factorisation gives is
-    /// taken too (guarded; `kept` counts it). `None` if the factorisation or the certificate
-    /// fails.
-    pub(crate) fn factorise(
-        bal: &Balanced<T, N>,
-        xb: &mut SMatrix<T, N, N>,
-        res: Option<&mut Residual<T, N>>,
-        kept: &mut u8,
-    ) -> Option<Self> {
-        let ac = bal.a - bal.s * *xb;
-        let neg_eye = -SMatrix::<T, N, N>::identity();
-        let rhs = match &res {
-            Some(r) => -r.r,
-            None => SMatrix::zeros(),
-        };
-        let mut lu = LyapLu::<T, MM>::new();
-        let [dx, p] = lu.factor_solve::<N, 2>(&ac, [&rhs, &neg_eye])?;
-        hurwitz_certificate(&ac, &p)?;
-        let linv = inverse_operator::<T, N, MM>(&lu)?;
-        if let Some(res) = res {
-            if step(bal, xb, &dx, res) {
-                *kept += 1;
-            }
-        }
-        Some(Self { d: bal.d, linv, cert: Certificate { p } })
-    }
-
-    /// `(A, S, Q)` scaled with the kept balancing (an exact similarity, whatever data it was
-    /// chosen for). `None` if not finite.
-    pub(crate) fn balanced(
-        &self,
-        a: &SMatrix<T, N, N>,
-        s: &SMatrix<T, N, N>,
-        q: &SMatrix<T, N, N>,
-    ) -> Option<Balanced<T, N>> {
-        let d = self.d;
-        // Powers of two: multiplying by the reciprocals is exact, as dividing is.
-        let dinv = d.map(|v| T::one() / v);
-        let bal = Balanced {
-            a: SMatrix::from_fn(|i, j| a[(i, j)] * (d[j] * dinv[i])),
-            s: SMatrix::from_fn(|i, j| s[(i, j)] * (dinv[i] * dinv[j])),
-            q: SMatrix::from_fn(|i, j| q[(i, j)] * d[i] * d[j]),
-            d,
-        };
-        let ok = all_finite(&bal.a) && all_finite(&bal.s) && all_finite(&bal.q);
-        if ok { Some(bal) } else { None }
-    }
-
-    /// Guarded chord steps on `xb` until `stop` says so. Returns `true` if the operator should
-    /// be refreshed: a step was rejected, or a step's residual ratio exceeded
-    /// `stop.refresh_ratio`.
-    pub(crate) fn chord(
-        &self,
-        bal: &Balanced<T, N>,
-        xb: &mut SMatrix<T, N, N>,
-        res: &mut Residual<T, N>,
-        kept: &mut u8,
-        stop: &ChordStop<T>,
-    ) -> bool {
-        for _ in 0..stop.max_steps {
-            if res.rel <= stop.target {
-                return false;
-            }
-            let Some(dx) = apply::<T, N, MM>(&self.linv, &(-res.r)) else {
-                return true;
-            };
-            let before = res.rel;
-            if !step(bal, xb, &dx, res) {
-                return true;
-            }
-            let ratio = res.rel / before;
-            *kept += 1;
-            if frobenius(&dx) <= stop.refine_tol * frobenius(xb) {
-                return false;
-            }
-            if stop.refresh_ratio.is_some_and(|r| !(ratio <= r)) {
-                return true;
-            }
-        }
-        false
-    }
-
-    /// The certified bound on `max Re eig(ac)` by the kept `P`, if it holds.
-    pub(crate) fn bound(&self, ac: &SMatrix<T, N, N>) -> Option<T> {
-        self.cert.max_re_bound(ac)
-    }
-}
-
 /// The stored state of a [`Refiner`]: the kept operator, the balanced `X` and the
 /// eigenvector of its smallest eigenvalue.
-#[derive(Clone, Copy, Debug)]
-struct State<T, const N: usize, const MM: usize> {
-    op: KeptOperator<T, N, MM>,
+struct State<T, const N: usize>
+where
+    Const<N>: LyapunovSize,
+{
+    op: KeptOperator<T, N>,
     xb: SMatrix<T, N, N>,
     /// Unit eigenvector of the smallest eigenvalue of the last `X` (for `min_eig_x`).
     v_min: SVector<T, N>,
@@ -232,26 +121,54 @@ struct State<T, const N: usize, const MM: usize> {
     misses: u8,
 }
 
+kept_impls!(State {
+    op,
+    xb,
+    v_min,
+    ab,
+    res,
+    has_res,
+    tick,
+    past,
+    past_at,
+    past_len,
+    predict_first,
+    pause,
+    misses
+});
+
 /// Warm-started Riccati refinement that keeps its factorisation between calls (see the
-/// [module documentation](self)). `MM` must be [`lyapunov_unknowns`]`(N)`.
+/// [module documentation](self)). `N = 1..=8`: `Const<N>` implements [`LyapunovSize`], whose
+/// associated type is the storage of the kept operator.
 ///
-/// Memory: one `MM x MM` array and about a dozen `N x N` ones (2,336 bytes for `f64` at `N = 4`,
+/// Memory: one `N(N+1)/2`-square array and about a dozen `N x N` ones (2,336 bytes for `f64` at `N = 4`,
 /// 16,192 at `N = 8`; `size_of` is printed by the tracker's `memory_footprint` test). No
 /// allocation; a refresh uses an LU factorisation on the stack.
-#[derive(Clone, Copy, Debug)]
-pub struct Refiner<T, const N: usize, const MM: usize> {
-    state: Option<State<T, N, MM>>,
+/// (`Clone`, `Copy` and `Debug` whenever `T` is; at a concrete `N` nothing more is needed.)
+pub struct Refiner<T, const N: usize>
+where
+    Const<N>: LyapunovSize,
+{
+    state: Option<State<T, N>>,
     last: RefineKind,
     weights: Option<ValidWeights<T, N>>,
 }
 
-impl<T: Real, const N: usize, const MM: usize> Default for Refiner<T, N, MM> {
+kept_impls!(Refiner { state, last, weights });
+
+impl<T: Real, const N: usize> Default for Refiner<T, N>
+where
+    Const<N>: LyapunovSize,
+{
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<T: Real, const N: usize, const MM: usize> Refiner<T, N, MM> {
+impl<T: Real, const N: usize> Refiner<T, N>
+where
+    Const<N>: LyapunovSize,
+{
     /// An empty refiner: its first [`Self::refine`] is a cold solve.
     pub const fn new() -> Self {
         Self { state: None, last: RefineKind::Cold, weights: None }
@@ -279,8 +196,7 @@ impl<T: Real, const N: usize, const MM: usize> Refiner<T, N, MM> {
     /// chord steps are limited by [`MAX_CHORD_STEPS`].
     ///
     /// # Errors
-    /// [`RiccatiError::UnsupportedDimension`] if `MM != N(N+1)/2`; validation errors of the
-    /// data; the errors of [`solve_care`] when the warm path fails and the cold one does too
+    /// Validation errors of the data; the errors of [`solve_care`] when the warm path fails and the cold one does too
     /// (the stored state is then dropped).
     pub fn refine(
         &mut self,
@@ -289,15 +205,12 @@ impl<T: Real, const N: usize, const MM: usize> Refiner<T, N, MM> {
         q: &SMatrix<T, N, N>,
         opts: &Options<T>,
     ) -> Result<Solution<T, N>, RiccatiError> {
-        if lyapunov_unknowns(N) != MM {
-            return Err(RiccatiError::UnsupportedDimension);
-        }
         let (s, q, same_weights) = validate_with(a, s, q, opts, &mut self.weights)?;
-        if let Some(state) = self.state.as_mut() {
-            if let Some((sol, kind)) = state.chord(a, &s, &q, same_weights, opts) {
-                self.last = kind;
-                return Ok(sol);
-            }
+        if let Some(state) = self.state.as_mut()
+            && let Some((sol, kind)) = state.chord(a, &s, &q, same_weights, opts)
+        {
+            self.last = kind;
+            return Ok(sol);
         }
         self.state = None;
         let sol = solve_care(a, &s, &q, opts)?;
@@ -307,7 +220,10 @@ impl<T: Real, const N: usize, const MM: usize> Refiner<T, N, MM> {
     }
 }
 
-impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
+impl<T: Real, const N: usize> State<T, N>
+where
+    Const<N>: LyapunovSize,
+{
     /// A state at the solution `x` of `(a, s, q)`: its balancing, and the factorisation and
     /// Lyapunov certificate of its closed loop. `None` if the certificate fails.
     fn at(
@@ -317,7 +233,7 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
         x: &SMatrix<T, N, N>,
     ) -> Option<Self> {
         let bal = hamiltonian::balance(a, s, q);
-        let mut xb = sym(&SMatrix::from_fn(|i, j| x[(i, j)] * bal.d[i] * bal.d[j]));
+        let mut xb = sym(&bal.balance_x(x));
         let op = KeptOperator::factorise(&bal, &mut xb, None, &mut 0)?;
         let v_min = SVector::<T, N>::repeat(T::one()).normalize();
         // The residual of `xb` on this call's data: the next call with the same weights moves it.
@@ -485,52 +401,4 @@ impl<T: Real, const N: usize, const MM: usize> State<T, N, MM> {
         };
         Some((sol, kind))
     }
-}
-
-/// The guarded step of `xb` by `dx` on the balanced data.
-fn step<T: Real, const N: usize>(
-    bal: &Balanced<T, N>,
-    xb: &mut SMatrix<T, N, N>,
-    dx: &SMatrix<T, N, N>,
-    res: &mut Residual<T, N>,
-) -> bool {
-    guarded_step(&bal.a, &bal.s, &bal.q, xb, dx, res)
-}
-
-/// The inverse of the packed Lyapunov operator factorised in `lu`: column `k` solves the
-/// equation whose right-hand side has packed coordinate `k` equal to 1. Its accuracy is
-/// that of the LU solves (a chord step needs no more: it is guarded and iterated). `None`
-/// if a solution is not finite.
-fn inverse_operator<T: Real, const N: usize, const MM: usize>(
-    lu: &LyapLu<T, MM>,
-) -> Option<[[T; MM]; MM]> {
-    let mut linv = [[T::zero(); MM]; MM];
-    for k in 0..MM {
-        let mut e = [[T::zero(); 1]; MM];
-        e[k][0] = T::one();
-        let [ek] = unpack::<T, N, MM, 1>(&e)?;
-        let [y] = lu.solve::<N, 1>([&ek])?;
-        let col = pack::<T, N, MM, 1>([&y])?;
-        for (row, v) in linv.iter_mut().zip(col.iter()) {
-            row[k] = v[0];
-        }
-    }
-    Some(linv)
-}
-
-/// The solution `D` of `Ac0^T D + D Ac0 = C` by the stored inverse. `None` if not finite.
-fn apply<T: Real, const N: usize, const MM: usize>(
-    linv: &[[T; MM]; MM],
-    c: &SMatrix<T, N, N>,
-) -> Option<SMatrix<T, N, N>> {
-    let b = pack::<T, N, MM, 1>([c])?;
-    let mut out = [[T::zero(); 1]; MM];
-    for (o, row) in out.iter_mut().zip(linv.iter()) {
-        let mut acc = T::zero();
-        for (&l, v) in row.iter().zip(b.iter()) {
-            acc += l * v[0];
-        }
-        o[0] = acc;
-    }
-    unpack::<T, N, MM, 1>(&out).map(|[d]| d)
 }

@@ -19,7 +19,7 @@
 //!   entry below `2N eps ||H||` (normwise; see `schur::hqr`), the level a sweep at exact
 //!   shifts leaves. Shifts change the speed of the QR iteration, not its backward stability;
 //! - refinement: the guarded correction steps solve the Lyapunov equation with the operator
-//!   kept from an earlier solve (chord steps, see [`super::warm`]) instead of factorising a
+//!   kept from an earlier solve (chord steps, see [`super::refiner`]) instead of factorising a
 //!   new one; a rejected step refreshes it (a Newton step with a new factorisation);
 //! - Hurwitz proof: the kept Lyapunov matrix `P`, tested on this closed loop (else refreshed);
 //! - `min_eig_x`: a Rayleigh-quotient step (two if needed) from the previous eigenvector, certified by a
@@ -28,15 +28,17 @@
 //! If the hinted attempt fails any check, the plain [`solve_care`] runs and its result (or
 //! error) is returned: hints never cost a solution.
 
-use super::hamiltonian;
-use super::newton::residual;
-use super::warm::{ChordStop, KeptOperator, lyapunov_unknowns};
-use super::{
-    Options, RiccatiError, Solution, ValidWeights, accept, eigen_solution, solve_care,
-    validate_with,
-};
+use super::kept::{ChordStop, Inverse, KeptOperator, kept_impls};
+use crate::linalg::LyapunovSize;
+use crate::riccati::error::RiccatiError;
+use crate::riccati::hamiltonian;
+use crate::riccati::newton::residual;
+use crate::riccati::options::{Options, Solution};
+use crate::riccati::pipeline::{accept, eigen_solution};
+use crate::riccati::solve::solve_care;
+use crate::riccati::validate::{ValidWeights, validate_with};
 use crate::scalar::Real;
-use nalgebra::{Complex, SMatrix, SVector};
+use nalgebra::{Complex, Const, SMatrix, SVector};
 
 /// Whether the QR shifts extrapolate the eigenvalues of the last solves (see
 /// [`SolveHints::shifts`]): in double precision, not in single. A shift with relative error
@@ -52,10 +54,14 @@ fn extrapolates_eigenvalues<T: Real>() -> bool {
 }
 
 /// What a sequence of cold solves of nearby problems (control ticks) carries from one solve
-/// to the next, to make it cheaper, not different: see [`solve_care_hinted`]. `MM` must be
-/// [`lyapunov_unknowns`]`(N)`.
-#[derive(Clone, Copy, Debug)]
-pub struct SolveHints<T, const N: usize, const MM: usize> {
+/// to the next, to make it cheaper, not different: see [`solve_care_hinted`]. `N = 1..=8`:
+/// `Const<N>` implements [`LyapunovSize`], whose associated type is the storage of the kept
+/// operator.
+/// (`Clone`, `Copy` and `Debug` whenever `T` is; at a concrete `N` nothing more is needed.)
+pub struct SolveHints<T, const N: usize>
+where
+    Const<N>: LyapunovSize,
+{
     /// Unit eigenvector of the smallest eigenvalue of the last `X`.
     pub v_min: SVector<T, N>,
     /// The last solve's stable eigenvalues (none before the first solve), in the order of
@@ -67,12 +73,17 @@ pub struct SolveHints<T, const N: usize, const MM: usize> {
     past: [[Complex<T>; N]; 2],
     past_len: u8,
     /// The balancing, Lyapunov operator and Lyapunov matrix of an earlier solve.
-    kept: Option<KeptOperator<T, N, MM>>,
+    kept: Option<KeptOperator<T, N>>,
     /// The last weights that passed validation.
     weights: Option<ValidWeights<T, N>>,
 }
 
-impl<T: Real, const N: usize, const MM: usize> SolveHints<T, N, MM> {
+kept_impls!(SolveHints { v_min, eigenvalues, past, past_len, kept, weights });
+
+impl<T: Real, const N: usize> SolveHints<T, N>
+where
+    Const<N>: LyapunovSize,
+{
     /// No knowledge yet: the first hinted solve costs what [`solve_care`] does, plus the
     /// inversion of its Lyapunov operator for the next ones.
     pub fn new() -> Self {
@@ -154,7 +165,10 @@ impl<T: Real, const N: usize, const MM: usize> SolveHints<T, N, MM> {
     }
 }
 
-impl<T: Real, const N: usize, const MM: usize> Default for SolveHints<T, N, MM> {
+impl<T: Real, const N: usize> Default for SolveHints<T, N>
+where
+    Const<N>: LyapunovSize,
+{
     fn default() -> Self {
         Self::new()
     }
@@ -165,18 +179,17 @@ impl<T: Real, const N: usize, const MM: usize> Default for SolveHints<T, N, MM> 
 /// [module documentation](self)); `hints` is updated.
 ///
 /// # Errors
-/// [`RiccatiError::UnsupportedDimension`] if `MM != N(N+1)/2`; otherwise those of
-/// [`solve_care`], which runs when the hinted attempt fails.
-pub fn solve_care_hinted<T: Real, const N: usize, const MM: usize>(
+/// Those of [`solve_care`], which runs when the hinted attempt fails.
+pub fn solve_care_hinted<T: Real, const N: usize>(
     a: &SMatrix<T, N, N>,
     s: &SMatrix<T, N, N>,
     q: &SMatrix<T, N, N>,
-    hints: &mut SolveHints<T, N, MM>,
+    hints: &mut SolveHints<T, N>,
     opts: &Options<T>,
-) -> Result<Solution<T, N>, RiccatiError> {
-    if lyapunov_unknowns(N) != MM {
-        return Err(RiccatiError::UnsupportedDimension);
-    }
+) -> Result<Solution<T, N>, RiccatiError>
+where
+    Const<N>: LyapunovSize,
+{
     let (s, q, same_weights) = validate_with(a, s, q, opts, &mut hints.weights)?;
     let sol = match attempt(a, &s, &q, hints, opts) {
         Some(sol) => sol,
@@ -191,13 +204,16 @@ pub fn solve_care_hinted<T: Real, const N: usize, const MM: usize>(
 
 /// The hinted solve; `None` on any failure (the caller then runs the plain one). `hints` is
 /// updated only on success.
-fn attempt<T: Real, const N: usize, const MM: usize>(
+fn attempt<T: Real, const N: usize>(
     a: &SMatrix<T, N, N>,
     s: &SMatrix<T, N, N>,
     q: &SMatrix<T, N, N>,
-    hints: &mut SolveHints<T, N, MM>,
+    hints: &mut SolveHints<T, N>,
     opts: &Options<T>,
-) -> Option<Solution<T, N>> {
+) -> Option<Solution<T, N>>
+where
+    Const<N>: LyapunovSize,
+{
     let bal = match &hints.kept {
         Some(op) => op.balanced(a, s, q)?,
         None => hamiltonian::balance(a, s, q),
@@ -250,8 +266,9 @@ fn attempt<T: Real, const N: usize, const MM: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::schur::{self, Hints, Sq};
     use super::*;
+    use crate::linalg::hessenberg::{Sq, hessenberg};
+    use crate::linalg::schur::{self, Hints};
     use crate::plant::{ImmParams, ImmServo};
     use crate::scaling::StateScaling;
     extern crate std;
@@ -263,8 +280,9 @@ mod tests {
         let lin = StateScaling::<f64, 4>::imm_default()
             .scale_linearization(&plant.jacobian(&SVector::from(x)));
         let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
-        let s = super::super::hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity())
-            .unwrap();
+        let s =
+            crate::riccati::hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity())
+                .unwrap();
         let bal = hamiltonian::balance(&lin.a, &s, &q);
         let mut h: Sq<f64, 8> = [[0.0; 8]; 8];
         let mut z: Sq<f64, 8> = [[0.0; 8]; 8];
@@ -272,7 +290,7 @@ mod tests {
             row[i] = 1.0;
         }
         hamiltonian::build(&bal, &mut h);
-        schur::hessenberg(&mut h, &mut z, true);
+        hessenberg(&mut h, &mut z, true);
         let mut shifts = Hints::<f64, 8>::none();
         for l in hints.into_iter().flatten().filter(|l| l.im >= 0.0) {
             shifts.push_pair(l.re, l.im);
@@ -339,7 +357,7 @@ mod tests {
             core::array::from_fn::<f64, 4, _>(|i| x0[i] + k * tick[i])
         };
         let e: std::vec::Vec<_> = (0..4).map(|k| sweeps(at(f64::from(k)), None).1).collect();
-        let mut hints = SolveHints::<f64, 4, 10>::new();
+        let mut hints = SolveHints::<f64, 4>::new();
         for l in &e[..3] {
             hints.record(l, true);
         }

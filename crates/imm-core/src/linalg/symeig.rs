@@ -1,7 +1,7 @@
 //! Smallest eigenvalue of a small symmetric matrix (the `min_eig_x` diagnostic).
 //!
 //! The matrix is scaled by a power of two (exact) so that its largest entry is about 1,
-//! reduced to tridiagonal form by the Householder reduction of [`super::schur::hessenberg`]
+//! reduced to tridiagonal form by the Householder reduction of [`super::hessenberg`]
 //! (for a symmetric input the Hessenberg form is tridiagonal up to rounding; its diagonal and
 //! sub-diagonal define the symmetric tridiagonal matrix used), and the eigenvalues of that
 //! tridiagonal matrix are found by the implicit QL iteration with Wilkinson-type shifts
@@ -10,9 +10,9 @@
 //! respect to `||X||_2` (`tests` check `100 N eps ||X||_F` against the nonsymmetric QR).
 //! Cost for `N = 4`: about 1.8k instructions, against 5k for the nonsymmetric QR it replaces.
 
-use super::newton::cholesky_pd;
-use super::schur::hessenberg;
-use super::schur::{NoConvergence, Sq};
+use super::cholesky::{Ldl, ldlt, positive_definite};
+use super::hessenberg::{Sq, hessenberg};
+use super::schur::NoConvergence;
 use crate::scalar::{Real, frobenius};
 use nalgebra::{SMatrix, SVector};
 
@@ -93,8 +93,8 @@ pub(crate) fn min_eigenvalue<T: Real, const N: usize>(
 }
 
 /// One step of inverse iteration for a symmetric `x` without pivoting: `(X - shift I)^-1 v`
-/// by `L D L^T` (only the lower triangle of `x` is read), normalised; a pivot of magnitude
-/// below `tiny` (`eps ||X||_F`) is replaced by that (the usual treatment: a singular
+/// by `L D L^T` (`super::cholesky::ldlt`; only the lower triangle of `x` is read),
+/// normalised; a pivot of magnitude below `tiny` (`eps ||X||_F`) is replaced by that (the usual treatment: a singular
 /// `X - shift I` only means that `shift` is an eigenvalue). A third of the work of pivoted
 /// elimination, and stable when `shift` is at most slightly above the smallest eigenvalue (the use in
 /// [`min_eigenvalue_near`]): by Cauchy interlacing every leading principal submatrix of
@@ -110,29 +110,10 @@ pub(crate) fn inverse_step<T: Real, const N: usize>(
     v: &SVector<T, N>,
     tiny: T,
 ) -> Option<SVector<T, N>> {
-    // l[i][j] (j < i): the unit lower factor; d: the pivots; y: the forward solution.
-    let mut l = [[T::zero(); N]; N];
-    let mut d = [T::zero(); N];
-    let mut inv_d = [T::zero(); N];
+    // l[i][j] (j < i): the unit lower factor; y: the forward solution.
+    let Ldl { l, inv_d, .. } = ldlt(x, shift, Some(tiny))?;
     let mut y = *v;
     for j in 0..N {
-        let mut dj = x[(j, j)] - shift;
-        for k in 0..j {
-            dj -= l[j][k] * l[j][k] * d[k];
-        }
-        if !(dj.abs() > tiny) {
-            dj = tiny;
-        }
-        d[j] = dj;
-        let inv = T::one() / dj;
-        inv_d[j] = inv;
-        for i in j + 1..N {
-            let mut w = x[(i, j)];
-            for k in 0..j {
-                w -= l[i][k] * l[j][k] * d[k];
-            }
-            l[i][j] = w * inv;
-        }
         let mut yj = y[j];
         for k in 0..j {
             yj -= l[j][k] * y[k];
@@ -205,7 +186,7 @@ fn rayleigh_certified<T: Real, const N: usize>(
                 dmax = m[(i, i)].abs();
             }
         }
-        if cholesky_pd(&m, chol_margin * dmax) {
+        if positive_definite(&m, chol_margin * dmax) {
             *v = w;
             return Some(rho);
         }
@@ -234,10 +215,10 @@ pub(crate) fn min_eigenvalue_cold<T: Real, const N: usize>(
     }
     let tiny = frobenius(x) * T::EPSILON;
     let ones = SVector::<T, N>::repeat(T::one());
-    if let Some(mut v) = inverse_step(x, T::zero(), &ones, tiny) {
-        if let Some(m) = rayleigh_certified(x, &mut v, 1) {
-            return Ok(m);
-        }
+    if let Some(mut v) = inverse_step(x, T::zero(), &ones, tiny)
+        && let Some(m) = rayleigh_certified(x, &mut v, 1)
+    {
+        return Ok(m);
     }
     min_eigenvalue(x)
 }
@@ -321,7 +302,7 @@ fn tql1<T: Real, const N: usize>(d: &mut [T; N], e: &mut [T; N]) -> Result<(), N
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::riccati::schur::eigenvalues;
+    use crate::linalg::schur::eigenvalues;
 
     fn lcg(seed: &mut u64) -> f64 {
         *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
