@@ -21,7 +21,7 @@ struct ScaledProblem<T> {
 /// The optimal robust tracking controller: per-tick linearisation, Riccati equation (25),
 /// `u = sat(u_d - K (x - x_d))`. See the [module documentation](super).
 ///
-/// Memory: 5,200 bytes for `f64`, 2,640 for `f32` (`size_of`, printed by the test
+/// Memory: 5,336 bytes for `f64`, 2,712 for `f32` (`size_of`, printed by the test
 /// `memory_footprint`), most of it the Lyapunov operators kept by the warm policy's refiner
 /// and by the every-tick policies' solve hints; no allocation. Per tick with
 /// [`GainPolicy::EveryTick`]: one analytic Jacobian and one 4-state cold Riccati solve

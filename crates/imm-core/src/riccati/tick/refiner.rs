@@ -141,9 +141,9 @@ kept_impls!(State {
 /// [module documentation](self)). `N = 1..=8`: `Const<N>` implements [`LyapunovSize`], whose
 /// associated type is the storage of the kept operator.
 ///
-/// Memory: one `N(N+1)/2`-square array and about a dozen `N x N` ones (2,336 bytes for `f64` at `N = 4`,
-/// 16,192 at `N = 8`; `size_of` is printed by the tracker's `memory_footprint` test). No
-/// allocation; a refresh uses an LU factorisation on the stack.
+/// Memory: one `N(N+1)/2`-square array and about a dozen `N x N` ones (2,336 bytes for `f64`
+/// at `N = 4`, 16,192 at `N = 8`; `size_of` is printed by the tracker's `memory_footprint`
+/// test). No allocation; a refresh uses an LU factorisation on the stack.
 /// (`Clone`, `Copy` and `Debug` whenever `T` is; at a concrete `N` nothing more is needed.)
 pub struct Refiner<T, const N: usize>
 where
