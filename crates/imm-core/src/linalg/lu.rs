@@ -13,6 +13,8 @@
 //! `2/3 M^3` flops for the factors, `2 M^2` per right-hand side.
 //!
 //! nalgebra's `LU` needs `typenum` bounds for generic const dimensions; this one needs none.
+//! The one other elimination of the crate, the Sylvester block solve of [`super::sylvester`],
+//! stays its own: complete pivoting on a size known only at run time (`p q <= 4`), see there.
 
 use crate::scalar::Real;
 use nalgebra::SMatrix;
