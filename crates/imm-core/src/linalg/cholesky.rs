@@ -11,8 +11,8 @@
 //! thm. 10.3, as `|L| D^(1/2)` is the Cholesky factor's magnitude), so a margin `delta` of at
 //! least `2 N (N+1) eps max_i X_ii` proves `X > 0` itself, not just a perturbation of it. For
 //! an indefinite matrix no stability is claimed (no pivoting): the inverse-iteration step
-//! only uses it where it is at most slightly indefinite (see there). Cost: `N^3 / 3`
-//! multiply-adds (`2 N^3 / 3` with the products by `D`) and `N` divisions.
+//! only uses it where it is at most slightly indefinite (see there). Cost: about `N^3 / 6`
+//! terms `l_ik l_jk d_k` (two products and a subtraction each) and `N` divisions.
 
 use crate::scalar::Real;
 use nalgebra::SMatrix;

@@ -8,9 +8,10 @@
 //! and `piv[col]`, then subtracts `l[col][r]` times row `col` from each row `r > col`), so
 //! that further right-hand sides replay it ([`Lu::solve`]). Row updates run over whole rows
 //! (constant length, vectorised); the divisions are reciprocals of the pivots, multiplied.
-//! Accuracy: backward stable in practice, `(A + E) x = b` with `|E| <= 2 M g eps |L||U|` and
-//! growth factor `g <= 2^(M-1)` (tiny for the `M <= 36` used here; Higham, ch. 9). Cost:
-//! `2/3 M^3` flops for the factors, `2 M^2` per right-hand side.
+//! Accuracy: backward stable in practice, `(A + E) x = b` with `|E| <= gamma_M |L||U|`,
+//! `gamma_M = M eps / (1 - M eps)` (Higham, thm. 9.4); partial pivoting bounds the growth of
+//! `|U|` by `2^(M-1)`, and it is small in practice. Cost: `2/3 M^3` flops for the factors,
+//! `2 M^2` per right-hand side.
 //!
 //! nalgebra's `LU` needs `typenum` bounds for generic const dimensions; this one needs none.
 //! The one other elimination of the crate, the Sylvester block solve of [`super::sylvester`],

@@ -8,8 +8,8 @@
 //! `Z T Z^T = H + E` with `||E|| ~ eps ||H||`; an eigenvalue's error is that times its
 //! condition number. Complex pairs are left as (unstandardised) `2 x 2` blocks; real pairs
 //! found together are split by a plane rotation. Cost: about two sweeps per eigenvalue without
-//! hints (fewer with [`Hints`]), a sweep `~10 K w` flops on a window of `w` rows (`~6 K w`
-//! eigenvalues only): `~25 K^3` flops for `T` and `Z`, `~10 K^3` for the eigenvalues.
+//! hints (fewer with [`Hints`]), `~25 K^3` flops for `T` and `Z`, `~10 K^3` for the
+//! eigenvalues alone (Golub and Van Loan, sec. 7.5).
 
 use super::hessenberg::{Sq, hessenberg, sign};
 use crate::scalar::{Real, c};

@@ -8,7 +8,7 @@
 //! is known only at run time, and the block systems are the nearly singular ones when two
 //! eigenvalues nearly cancel, `l_i + m_j ~ 0`). Accuracy: backward stable; the forward error
 //! grows with `1 / min |l_i + m_j|` over the blocks' eigenvalues. Cost: at most 30
-//! multiply-adds and 4 divisions for the elimination of a `4 x 4` system.
+//! multiply-adds and 8 divisions for a `4 x 4` system.
 
 use crate::scalar::Real;
 
