@@ -387,7 +387,8 @@ mod tests {
     use crate::linalg::hessenberg::hessenberg;
     use crate::linalg::schur::{self, Hints};
     use crate::plant::{ImmParams, ImmServo};
-    use crate::riccati::{hamiltonian, hinf_quadratic, lqr_quadratic};
+    use crate::riccati::hamiltonian;
+    use crate::riccati::quadratic::{hinf_quadratic, lqr_quadratic};
     use crate::scaling::StateScaling;
     use nalgebra::{SMatrix, SVector};
     extern crate std;

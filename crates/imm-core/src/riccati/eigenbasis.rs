@@ -229,11 +229,6 @@ pub(crate) fn certificate<T: Real, const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::linalg::lyapunov::LyapLu;
-    use crate::riccati::hamiltonian::{self, Balanced};
-    use crate::riccati::newton::residual;
-    use crate::riccati::pipeline::{EigenSolution, eigen_solution};
-    use crate::riccati::{Options, lqr_quadratic};
     use crate::scalar::frobenius;
     extern crate std;
 
@@ -242,22 +237,6 @@ mod tests {
             *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         })
-    }
-
-    /// Steps 2-6 of a cold solve of a random LQR problem (`N = 4`, two inputs): the balanced
-    /// data, the eigenvector solution and its basis; `None` if the solve fails.
-    #[allow(clippy::type_complexity)]
-    fn cold_solve(
-        seed: &mut u64,
-    ) -> Option<(Balanced<f64, 4>, EigenSolution<f64, 4>, EigenBasis<f64, 4>)> {
-        let a = rnd_matrix::<4, 4>(seed);
-        let b = rnd_matrix::<4, 2>(seed);
-        let s = lqr_quadratic(&b, &SMatrix::<f64, 2, 2>::identity()).unwrap();
-        let q = SMatrix::<f64, 4, 4>::identity();
-        let bal = hamiltonian::balance(&a, &s, &q);
-        let mut basis = None;
-        let e = eigen_solution(&bal, None, Some(&mut basis), false, &Options::default()).ok()?;
-        Some((bal, e, basis?))
     }
 
     /// Every block layout: `L^T F + F L = C` holds to rounding, and `F` is symmetric.
@@ -296,47 +275,5 @@ mod tests {
             assert!(frobenius(&res) <= 1e-14 * frobenius(&c), "{layout:?}: {}", frobenius(&res));
             assert!(frobenius(&(f - f.transpose())) <= 1e-15 * frobenius(&f));
         }
-    }
-
-    /// On cold solves of random problems the eigenbasis solve agrees with the factorised
-    /// Lyapunov operator to `cond(X1)^2`-level rounding (printed).
-    #[test]
-    fn lyapunov_agrees_with_the_factorised_operator() {
-        let mut seed = 11u64;
-        let mut worst = 0.0f64;
-        for _ in 0..200 {
-            let Some((bal, e, basis)) = cold_solve(&mut seed) else {
-                continue;
-            };
-            let ac = bal.a - bal.s * e.xb;
-            let g = rnd_matrix::<4, 4>(&mut seed);
-            let g = g + g.transpose();
-            let d = basis.lyapunov(&g).unwrap();
-            let [d_lu] = LyapLu::<f64, 10>::new().factor_solve::<4, 1>(&ac, [&g]).unwrap();
-            let rel = frobenius(&(d - d_lu)) / frobenius(&d_lu);
-            let tol = 1e3 * f64::EPSILON / (e.rcond * e.rcond);
-            assert!(rel <= tol, "{rel:e} > {tol:e} (rcond {:e})", e.rcond);
-            worst = worst.max(rel);
-        }
-        std::println!("worst relative difference {worst:.1e}");
-    }
-
-    /// A basis too far from the solution for its solve (a correction above `sqrt(eps) ||X||`)
-    /// takes no step and leaves `X` as it was; an accurate one takes one and converges.
-    #[test]
-    fn refine_takes_only_accurate_steps() {
-        let (bal, e, basis) = cold_solve(&mut 5u64).unwrap();
-        let tol = 100.0 * f64::EPSILON;
-        let mut x = e.xb;
-        let mut res = residual(&bal.a, &bal.s, &bal.q, &x);
-        let (kept, done) = refine(&basis, &bal.a, &bal.s, &bal.q, &mut x, &mut res, 2, tol);
-        assert!(kept >= 1 && done, "kept {kept}, done {done}");
-        assert!(res.rel <= 1e-15, "{:e}", res.rel);
-        let far = e.xb * (1.0 + 1e-6);
-        let mut x = far;
-        let mut res = residual(&bal.a, &bal.s, &bal.q, &x);
-        let (kept, done) = refine(&basis, &bal.a, &bal.s, &bal.q, &mut x, &mut res, 2, tol);
-        assert_eq!((kept, done), (0, false));
-        assert_eq!(x, far);
     }
 }

@@ -119,13 +119,14 @@
 //! `N = 8`). A [`Refiner`] keeps one `N(N+1)/2`-square array between calls.
 //!
 //! # Modules
-//! The kernels (LU, the packed Lyapunov operator, Cholesky, Hessenberg, Schur, symmetric
+//! The kernels (LU, the packed Lyapunov operator, `L D L^T`, Hessenberg, Schur, symmetric
 //! eigenvalues, Sylvester blocks) are in [`crate::linalg`]. Here: `validate` (step 1),
 //! `hamiltonian` (step 2 and the Hamiltonian), `charpoly`, `invit` and `eigvec` (the shifts
 //! and the stable basis of steps 3-5), `pipeline` (steps 3-8, shared by every path), `newton`
 //! (the residual and Newton-Kleinman), `eigenbasis` (step 7 in the eigenvector basis),
-//! `certificate` (the Lyapunov certificate), `solve` ([`solve_care`], [`refine_care`]), `rho`
-//! ([`min_rho`] and the quadratic terms), `options`, `error`, and [`tick`] (the per-tick paths).
+//! `certificate` (the Lyapunov certificate), `solve` ([`solve_care`], [`refine_care`]),
+//! `quadratic` ([`hinf_quadratic`], [`lqr_quadratic`]), `rho` ([`min_rho`]), `options`,
+//! `error`, and [`tick`] (the per-tick paths).
 
 mod certificate;
 mod charpoly;
@@ -137,6 +138,7 @@ mod invit;
 mod newton;
 mod options;
 mod pipeline;
+mod quadratic;
 mod rho;
 mod solve;
 pub mod tick;
@@ -145,7 +147,8 @@ mod validate;
 pub use crate::linalg::{LyapunovSize, lyapunov_unknowns};
 pub use error::RiccatiError;
 pub use options::{Diagnostics, Options, RhoBracket, Solution};
-pub use rho::{hinf_quadratic, lqr_quadratic, min_rho};
+pub use quadratic::{hinf_quadratic, lqr_quadratic};
+pub use rho::min_rho;
 pub use solve::{refine_care, solve_care};
 pub use tick::{
     CHORD_REFRESH, CHORD_TARGET_FRACTION, MAX_CHORD_STEPS, PREDICTOR_MAX_BACKOFF, RefineKind,

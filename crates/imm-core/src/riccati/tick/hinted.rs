@@ -280,9 +280,13 @@ mod tests {
         let lin = StateScaling::<f64, 4>::imm_default()
             .scale_linearization(&plant.jacobian(&SVector::from(x)));
         let q = SMatrix::<f64, 4, 4>::from_diagonal(&SVector::from([0.01, 0.1, 1.0, 100.0]));
-        let s =
-            crate::riccati::hinf_quadratic(&lin.b, 0.1, 15.0, &SMatrix::<f64, 4, 4>::identity())
-                .unwrap();
+        let s = crate::riccati::quadratic::hinf_quadratic(
+            &lin.b,
+            0.1,
+            15.0,
+            &SMatrix::<f64, 4, 4>::identity(),
+        )
+        .unwrap();
         let bal = hamiltonian::balance(&lin.a, &s, &q);
         let mut h: Sq<f64, 8> = [[0.0; 8]; 8];
         let mut z: Sq<f64, 8> = [[0.0; 8]; 8];
