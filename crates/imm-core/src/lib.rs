@@ -43,6 +43,8 @@ pub mod riccati;
 pub mod sampled;
 pub mod scalar;
 pub mod scaling;
+#[cfg(test)]
+mod testing;
 
 pub use control::{
     Design, DesignError, EstimatingDesign, EstimatingTracker, GainPolicy, RobustTracker, Sampling,

@@ -230,14 +230,8 @@ pub(crate) fn certificate<T: Real, const N: usize>(
 mod tests {
     use super::*;
     use crate::scalar::frobenius;
+    use crate::testing::rnd_matrix;
     extern crate std;
-
-    fn rnd_matrix<const R: usize, const C: usize>(seed: &mut u64) -> SMatrix<f64, R, C> {
-        SMatrix::from_fn(|_, _| {
-            *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        })
-    }
 
     /// Every block layout: `L^T F + F L = C` holds to rounding, and `F` is symmetric.
     #[test]

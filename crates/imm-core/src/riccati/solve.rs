@@ -118,15 +118,9 @@ mod tests {
     use crate::riccati::quadratic::{hinf_quadratic, lqr_quadratic};
     use crate::scalar::frobenius;
     use crate::scaling::StateScaling;
+    use crate::testing::rnd_matrix;
     use nalgebra::{Complex, SVector};
     extern crate std;
-
-    fn rnd_matrix<const R: usize, const C: usize>(seed: &mut u64) -> SMatrix<f64, R, C> {
-        SMatrix::from_fn(|_, _| {
-            *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        })
-    }
 
     /// The eigenvector solutions with and without the inverse-iteration trial: whether the
     /// trial basis was taken, the relative difference of the two `X`, and the largest
