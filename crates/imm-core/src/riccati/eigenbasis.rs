@@ -14,7 +14,7 @@
 //! `4 x 4` each, and `D = X1^-T F X1^-1`.
 //!
 //! Cost: four `N x N` products and at most `N(N+1)/2` tiny block solves, against the `N(N+1)/2`-square LU of
-//! the packed Lyapunov operator that `newton::LyapLu` factorises. At `N = 4` that is about
+//! the packed Lyapunov operator that `linalg::lyapunov::LyapLu` factorises. At `N = 4` that is about
 //! 1.6k instructions per equation instead of 4.7k for the factorisation and two solves
 //! (callgrind). Measured agreement with the factorised solve on 200 random cold solves:
 //! within `1e3 eps / rcond(X1)^2`, at worst 1.9e-12 (test
@@ -31,8 +31,9 @@
 //! the closed loop up to that rounding; the guarded step (the residual must fall) and the
 //! Lyapunov certificate (computed on the true `Ac`) check the result.
 
-use super::newton::{Certificate, Residual, guarded_step, hurwitz_certificate};
-use super::sylvester::block_sylvester;
+use super::certificate::{Certificate, hurwitz_certificate};
+use super::newton::{Residual, guarded_step};
+use crate::linalg::block_sylvester;
 use crate::scalar::{Real, frobenius};
 use nalgebra::{Complex, SMatrix};
 
@@ -86,7 +87,7 @@ impl<T: Real, const N: usize> EigenBasis<T, N> {
 /// closed form for a `2 x 2` and a `1 x 1` block (its determinant is `(a + l)^2 + b^2` for
 /// the pair `a +- i b` and the real `l`, never small next to the pivot sizes), the same for a
 /// pair's own block (symmetric `F`: three unknowns, determinant `4 |l|^2`), and
-/// [`super::sylvester::block_sylvester`] for two different `2 x 2` blocks.
+/// [`block_sylvester`] for two different `2 x 2` blocks.
 fn block_diagonal_lyapunov<T: Real, const N: usize>(
     lam: &SMatrix<T, N, N>,
     pair: &[bool; N],
@@ -172,6 +173,9 @@ fn block_diagonal_lyapunov<T: Real, const N: usize>(
 /// `tol ||X||_F`, or an accurate step did not lower the residual (refinement stops at the
 /// first rejected step, as in `newton::refine`). Not done means that the eigenbasis solve
 /// was not accurate enough for the next step: the factorised Newton step takes over.
+///
+/// A loop of its own beside `newton::refine` (which names the reason): the same guarded step,
+/// another operator and another acceptance rule for the first step.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn refine<T: Real, const N: usize>(
     eb: &EigenBasis<T, N>,
@@ -213,7 +217,7 @@ pub(crate) fn refine<T: Real, const N: usize>(
 }
 
 /// The Lyapunov certificate of `ac` (the closed loop of the basis's `X`) from the eigenbasis
-/// solve of `Ac^T P + P Ac = -I`, if `newton::hurwitz_certificate` accepts it.
+/// solve of `Ac^T P + P Ac = -I`, if `certificate::hurwitz_certificate` accepts it.
 pub(crate) fn certificate<T: Real, const N: usize>(
     eb: &EigenBasis<T, N>,
     ac: &SMatrix<T, N, N>,
@@ -224,35 +228,10 @@ pub(crate) fn certificate<T: Real, const N: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::hamiltonian::Balanced;
-    use super::super::newton::{LyapLu, residual};
-    use super::super::{EigenSolution, Options, eigen_solution, hamiltonian, lqr_quadratic};
     use super::*;
     use crate::scalar::frobenius;
+    use crate::testing::rnd_matrix;
     extern crate std;
-
-    fn rnd_matrix<const R: usize, const C: usize>(seed: &mut u64) -> SMatrix<f64, R, C> {
-        SMatrix::from_fn(|_, _| {
-            *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        })
-    }
-
-    /// Steps 2-6 of a cold solve of a random LQR problem (`N = 4`, two inputs): the balanced
-    /// data, the eigenvector solution and its basis; `None` if the solve fails.
-    #[allow(clippy::type_complexity)]
-    fn cold_solve(
-        seed: &mut u64,
-    ) -> Option<(Balanced<f64, 4>, EigenSolution<f64, 4>, EigenBasis<f64, 4>)> {
-        let a = rnd_matrix::<4, 4>(seed);
-        let b = rnd_matrix::<4, 2>(seed);
-        let s = lqr_quadratic(&b, &SMatrix::<f64, 2, 2>::identity()).unwrap();
-        let q = SMatrix::<f64, 4, 4>::identity();
-        let bal = hamiltonian::balance(&a, &s, &q);
-        let mut basis = None;
-        let e = eigen_solution(&bal, None, Some(&mut basis), false, &Options::default()).ok()?;
-        Some((bal, e, basis?))
-    }
 
     /// Every block layout: `L^T F + F L = C` holds to rounding, and `F` is symmetric.
     #[test]
@@ -290,47 +269,5 @@ mod tests {
             assert!(frobenius(&res) <= 1e-14 * frobenius(&c), "{layout:?}: {}", frobenius(&res));
             assert!(frobenius(&(f - f.transpose())) <= 1e-15 * frobenius(&f));
         }
-    }
-
-    /// On cold solves of random problems the eigenbasis solve agrees with the factorised
-    /// Lyapunov operator to `cond(X1)^2`-level rounding (printed).
-    #[test]
-    fn lyapunov_agrees_with_the_factorised_operator() {
-        let mut seed = 11u64;
-        let mut worst = 0.0f64;
-        for _ in 0..200 {
-            let Some((bal, e, basis)) = cold_solve(&mut seed) else {
-                continue;
-            };
-            let ac = bal.a - bal.s * e.xb;
-            let g = rnd_matrix::<4, 4>(&mut seed);
-            let g = g + g.transpose();
-            let d = basis.lyapunov(&g).unwrap();
-            let [d_lu] = LyapLu::<f64, 10>::new().factor_solve::<4, 1>(&ac, [&g]).unwrap();
-            let rel = frobenius(&(d - d_lu)) / frobenius(&d_lu);
-            let tol = 1e3 * f64::EPSILON / (e.rcond * e.rcond);
-            assert!(rel <= tol, "{rel:e} > {tol:e} (rcond {:e})", e.rcond);
-            worst = worst.max(rel);
-        }
-        std::println!("worst relative difference {worst:.1e}");
-    }
-
-    /// A basis too far from the solution for its solve (a correction above `sqrt(eps) ||X||`)
-    /// takes no step and leaves `X` as it was; an accurate one takes one and converges.
-    #[test]
-    fn refine_takes_only_accurate_steps() {
-        let (bal, e, basis) = cold_solve(&mut 5u64).unwrap();
-        let tol = 100.0 * f64::EPSILON;
-        let mut x = e.xb;
-        let mut res = residual(&bal.a, &bal.s, &bal.q, &x);
-        let (kept, done) = refine(&basis, &bal.a, &bal.s, &bal.q, &mut x, &mut res, 2, tol);
-        assert!(kept >= 1 && done, "kept {kept}, done {done}");
-        assert!(res.rel <= 1e-15, "{:e}", res.rel);
-        let far = e.xb * (1.0 + 1e-6);
-        let mut x = far;
-        let mut res = residual(&bal.a, &bal.s, &bal.q, &x);
-        let (kept, done) = refine(&basis, &bal.a, &bal.s, &bal.q, &mut x, &mut res, 2, tol);
-        assert_eq!((kept, done), (0, false));
-        assert_eq!(x, far);
     }
 }
