@@ -2,7 +2,7 @@
 
 use faer::{Mat, MatRef};
 // The one import of the core's 1x1 / 2x2 Sylvester kernel in this crate.
-use imm_core::riccati::sylvester::block_sylvester;
+use imm_core::linalg::block_sylvester;
 
 use crate::dense::{all_finite, symmetrise};
 use crate::schur::{RealSchur, real_schur_balanced};

@@ -1,7 +1,8 @@
 //! The smallest Sylvester equations: one pair of diagonal blocks (`1 x 1` or `2 x 2`) of a
 //! quasi-triangular or block-diagonal matrix, as the Lyapunov solvers meet them block by
-//! block (Bartels-Stewart on a real Schur form in `imm-sim`'s `riccati_dyn`, the eigenvector
-//! basis of the cold solve in the private module `riccati::eigenbasis`).
+//! block (Bartels-Stewart on a real Schur form in the `imm-riccati` crate's `lyapunov`
+//! module, the eigenvector basis of the cold solve in the private module
+//! `riccati::eigenbasis`).
 //!
 //! Algorithm: the Kronecker form, of runtime size `p q <= 4`, by Gaussian elimination with
 //! complete pivoting (not [`super::lu`]'s partial pivoting on compile-time sizes: the size here

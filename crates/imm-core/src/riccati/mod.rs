@@ -155,10 +155,3 @@ pub use tick::{
     Refiner, SolveHints, solve_care_hinted,
 };
 pub use validate::MAX_N;
-
-/// The former path of [`crate::linalg::block_sylvester`], kept only until `imm-sim`'s
-/// `riccati_dyn` imports `imm_core::linalg::block_sylvester` (then removed).
-#[doc(hidden)]
-pub mod sylvester {
-    pub use crate::linalg::block_sylvester;
-}
