@@ -10,11 +10,13 @@
 //! | `ImmServo`, `VelocityProfile`, `RobustTracker` | the plant, the reference and the controller ([`plant`]) |
 //! | `load_scenario_json`, `scenario_text`, `simulate`, `sweep` | scenarios, simulation, Monte Carlo ([`sim`]) |
 //! | `robustness_report` | the paper's design vs the estimating design ([`robustness`]) |
+//! | `recover_log` | a finished MCAP log from the `.partial` a killed run left ([`log`]) |
 //!
 //! Errors become the exception classes of `imm_control._errors` ([`errors`]). Long calls
-//! (`n > 8` solves, `min_rho`, `simulate`, `sweep`) release the GIL.
+//! (`n > 8` solves, `min_rho`, `simulate`, `sweep`, `recover_log`) release the GIL.
 
 pub mod errors;
+pub mod log;
 pub mod plant;
 pub mod riccati;
 pub mod robustness;
@@ -34,6 +36,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sim::sweep, m)?)?;
     m.add_function(wrap_pyfunction!(robustness::robustness_report, m)?)?;
+    m.add_function(wrap_pyfunction!(log::recover_log, m)?)?;
     m.add_class::<plant::ImmServo>()?;
     m.add_class::<plant::VelocityProfile>()?;
     m.add_class::<plant::RobustTracker>()?;

@@ -2,7 +2,7 @@
 //!
 //! Parsing is strict: an unknown field, a field of the wrong type, or an invalid value is an
 //! error that names the field (for example `plant.kv` or `controller.policy`). Every field is
-//! optional; omitted fields take the defaults of model.md (table of every field:
+//! optional; omitted fields take the defaults of docs/model.md (table of every field:
 //! `scenarios/README.md`).
 //!
 //! ```toml

@@ -1,14 +1,16 @@
-//! The closed loop reproduces the independent computation of model.md sections 5-8.
+//! The closed loop on the reference scenarios of docs/model.md section 8, with the default
+//! design of sections 5-6.
 //!
-//! Thresholds are the issue's, which come from an independent simulation of this model.
+//! Each bound sits within 10x of what the run measures (printed by the tests with
+//! `--nocapture`), so a regression of an order of magnitude fails.
 
 use imm_core::control::GainPolicy;
 use imm_core::reference::{vd1, vd2};
 use imm_sim::{SimConfig, simulate, simulate_recorded};
 
-/// Velocity RMSE bound with feedforward and the every-tick policy \[m/s\] (0.05 mm/s; the
-/// independent computation gives about 0.007 mm/s).
-const FF_VELOCITY_RMSE_MAX: f64 = 0.05e-3;
+/// Velocity RMSE bound with feedforward and the every-tick policy \[m/s\]: 0.01 mm/s
+/// (measured 0.0047 mm/s on vd1 and 0.0034 mm/s on vd2, the `imm-sim paper` tables).
+const FF_VELOCITY_RMSE_MAX: f64 = 0.01e-3;
 
 fn vel_rmse(cfg: SimConfig) -> f64 {
     simulate(cfg).unwrap().metrics.rmse[3]
@@ -34,7 +36,7 @@ fn paper_pure_law_on_vd1() {
     let mut cfg = SimConfig::nominal("vd1_pure", vd1());
     cfg.design.feedforward = false;
     let v = vel_rmse(cfg);
-    // about 1.14 mm/s in the independent computation
+    // measured 1.13 mm/s (`imm-sim run vd1_pure --json`)
     assert!((0.5e-3..=2.5e-3).contains(&v), "pure-law velocity RMSE {v} m/s");
 }
 

@@ -136,7 +136,7 @@ fn instantaneous_step_target_is_physically_out_of_reach() {
 fn slow_sampling_keeps_a_margin() {
     let r = run_robustness().expect("report");
     let t = r.paper_max_stable_period.expect("paper stable at small ts");
-    // model.md section 6: the paper's gain is stable through a ZOH up to 1.43 ms
+    // docs/model.md section 6: the paper's gain is stable through a ZOH up to 1.43 ms
     assert!((1.38e-3..1.48e-3).contains(&t), "paper's max stable period {t:e}");
     let m1 = r.margins.iter().find(|m| m.ts == 1e-3).expect("1 ms row");
     assert!(m1.robust_spectral_radius < 1.0);

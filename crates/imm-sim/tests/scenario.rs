@@ -85,6 +85,6 @@ fn invalid_values_are_named() {
 #[test]
 fn rho_below_critical_reports_rho_star() {
     let e = err(&format!("{REF}[controller]\nrho = 9.0\n"));
-    // rho* of the default design is 10.0 (model.md section 6)
+    // rho* of the default design is 10.0 (docs/model.md section 6)
     assert!(e.contains("rho*"), "{e}");
 }

@@ -32,9 +32,9 @@ Where the data come from
 * Example 4.2's default n = 100 > 64 is NOT written; its largest variant n = 64 (default
   parameters otherwise) is written instead.
 * Examples 1.3, 1.4, 1.5, 1.6 and 2.9 (lqr = IPAR(1)=1, the default, and kalman =
-  IPAR(1)=2) are copied from carex_slicot_dat.json next to this script (SLICOT data files
-  BB01103.dat ... BB012092.dat, BSD-3-Clause; tests/data/riccati/README.md says where that
-  copy came from), including their high-precision X_ref and cond; only x_ref_residual,
+  IPAR(1)=2) are copied from crates/imm-riccati/tests/data/carex_slicot_dat.json (SLICOT
+  data files BB01103.dat ... BB012092.dat, BSD-3-Clause; that folder's README says where
+  the file came from), including their high-precision X_ref and cond; only x_ref_residual,
   closed_loop_max_real and scipy_relerr are recomputed here (and X_ref is cross-checked, see
   "crosscheck_relerr").  Override the path with the environment variable CAREX_SHARED_JSON.
 
@@ -106,7 +106,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "carex_bb01ad.json")
 SHARED = os.environ.get(
     "CAREX_SHARED_JSON",
-    os.path.join(HERE, "carex_slicot_dat.json"),
+    os.path.join(HERE, "..", "..", "..", "crates", "imm-riccati", "tests", "data", "carex_slicot_dat.json"),
 )
 mp.mp.dps = 50
 N_EIG = 32          # largest n for the mpmath Hamiltonian eigenvector route (mp.eig of 2n x 2n)

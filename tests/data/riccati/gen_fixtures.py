@@ -14,9 +14,9 @@ Outputs:
   fixtures.json  - cases {name, group, n, a, s, q, x_ref, x_scipy, cond, tol_f64, tol_f32}
                    and min_rho problems {name, a, b, q, r, nmat, rho_star, bound}
   carex.json     - CAREX 1.3 and 1.4 (every example with n <= 8) copied from
-                   carex_slicot_dat.json next to this script (SLICOT BB01AD benchmark data,
-                   CAREX, BSD-3-Clause; see tests/data/riccati/README.md for where that copy
-                   came from)
+                   crates/imm-riccati/tests/data/carex_slicot_dat.json (SLICOT BB01AD
+                   benchmark data, CAREX, BSD-3-Clause; that folder's README says where
+                   the file came from)
 """
 import json
 import os
@@ -237,7 +237,7 @@ print("rho* rand", rs)
 with open(os.path.join(HERE, "fixtures.json"), "w") as f:
     json.dump(dict(cases=cases, min_rho=rho_cases), f, indent=0)
 
-src = os.path.join(HERE, "carex_slicot_dat.json")
+src = os.path.join(HERE, "..", "..", "..", "crates", "imm-riccati", "tests", "data", "carex_slicot_dat.json")
 with open(src) as f:
     carex = [e for e in json.load(f) if e["n"] <= 8]
 with open(os.path.join(HERE, "carex.json"), "w") as f:

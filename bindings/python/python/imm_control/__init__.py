@@ -65,6 +65,7 @@ __all__ = [
     "simulate",
     "sweep",
     "robustness_report",
+    "recover_log",
     "RobustnessReport",
     "SimulationResult",
     "SweepResult",
@@ -559,3 +560,24 @@ def robustness_report() -> RobustnessReport:
         paper_max_stable_period=d["paper_max_stable_period"],
         text=text,
     )
+
+
+def recover_log(
+    path: Union[str, "os.PathLike[str]"], out: Optional[Union[str, "os.PathLike[str]"]] = None
+) -> Dict[str, Any]:
+    """Rebuilds a finished, indexed MCAP log from the ``<name>.partial`` file a killed run left.
+
+    Keeps the schemas, channels and metadata of the original and every message up to the last
+    intact chunk, and writes them with a summary and an index to ``out`` (default: ``path``
+    without ``.partial``; a ``ValueError`` if ``path`` does not end in ``.partial`` and ``out``
+    is not given). Returns the report as a dict: ``messages``, ``messages_per_channel``,
+    ``chunks``, ``first_log_time_ns`` and ``last_log_time_ns`` [ns], ``bytes_kept``,
+    ``input_bytes`` and ``output_bytes`` [bytes], and ``stop``: why reading stopped, a dict
+    whose ``kind`` is for example ``"no_summary"`` (a killed run's log: everything up to its
+    last flush), ``"finished"`` (a complete log) or ``"truncated_record"`` (a file cut inside a
+    record, with its ``offset``). Raises :class:`McapError` if the file is not an MCAP log or cannot be
+    written. The same as ``imm-sim recover PATH [-o OUT] --json``.
+    """
+    text = _native.recover_log(os.fspath(path), None if out is None else os.fspath(out))
+    report: Dict[str, Any] = json.loads(text)
+    return report
