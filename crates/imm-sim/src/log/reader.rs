@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::Read;
 use std::path::Path;
 
-use mcap::records::Record;
+use mcap::records::{MessageHeader, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::LogError;
@@ -95,30 +95,9 @@ pub fn read_log_recovering(path: &Path) -> Result<(LogContents, RecoveryReport),
             Record::Channel(ch) => {
                 channels.insert(ch.id, (ch.topic.clone(), ch.message_encoding == "json"));
             }
+            // The scan hands over only messages on declared channels.
             Record::Message { header, data } => {
-                // The scan hands over only messages on declared channels.
-                let Some((topic, json)) = channels.get(&header.channel_id) else {
-                    return Err(LogError::UnknownChannel {
-                        id: header.channel_id,
-                        path: path.to_owned(),
-                    });
-                };
-                let value = if *json {
-                    serde_json::from_slice(data).map_err(|source| LogError::Decode {
-                        channel: topic.clone(),
-                        path: path.to_owned(),
-                        source,
-                    })?
-                } else {
-                    serde_json::Value::Null
-                };
-                out.messages.push(LoggedMessage {
-                    channel: topic.clone(),
-                    log_time: header.log_time,
-                    publish_time: header.publish_time,
-                    sequence: header.sequence,
-                    value,
-                });
+                push_message(&mut out, &channels, header, data, path)?
             }
             Record::Metadata(m) => out.metadata.push((m.name.clone(), m.metadata.clone())),
             _ => {}
@@ -130,6 +109,38 @@ pub fn read_log_recovering(path: &Path) -> Result<(LogContents, RecoveryReport),
         out.damage = Some(format!("stopped after {} messages: {}", report.messages, report.stop));
     }
     Ok((out, report))
+}
+
+/// Decodes one message (JSON on a `json` channel, `Null` otherwise) into `out`: the one
+/// decoding step of [`read_log`] and [`read_log_recovering`]. `channels` maps a channel id to
+/// its topic and whether it is `json`.
+fn push_message(
+    out: &mut LogContents,
+    channels: &HashMap<u16, (String, bool)>,
+    header: &MessageHeader,
+    data: &[u8],
+    path: &Path,
+) -> Result<(), LogError> {
+    let Some((topic, json)) = channels.get(&header.channel_id) else {
+        return Err(LogError::UnknownChannel { id: header.channel_id, path: path.to_owned() });
+    };
+    let value = if *json {
+        serde_json::from_slice(data).map_err(|source| LogError::Decode {
+            channel: topic.clone(),
+            path: path.to_owned(),
+            source,
+        })?
+    } else {
+        serde_json::Value::Null
+    };
+    out.messages.push(LoggedMessage {
+        channel: topic.clone(),
+        log_time: header.log_time,
+        publish_time: header.publish_time,
+        sequence: header.sequence,
+        value,
+    });
+    Ok(())
 }
 
 fn stream(path: &Path) -> Result<LogContents, LogError> {
@@ -174,28 +185,7 @@ fn stream(path: &Path) -> Result<LogContents, LogError> {
                         channels.insert(ch.id, (ch.topic, json));
                     }
                     Record::Message { header, data } => {
-                        let Some((topic, json)) = channels.get(&header.channel_id) else {
-                            return Err(LogError::UnknownChannel {
-                                id: header.channel_id,
-                                path: path.to_owned(),
-                            });
-                        };
-                        let value = if *json {
-                            serde_json::from_slice(&data).map_err(|source| LogError::Decode {
-                                channel: topic.clone(),
-                                path: path.to_owned(),
-                                source,
-                            })?
-                        } else {
-                            serde_json::Value::Null
-                        };
-                        out.messages.push(LoggedMessage {
-                            channel: topic.clone(),
-                            log_time: header.log_time,
-                            publish_time: header.publish_time,
-                            sequence: header.sequence,
-                            value,
-                        });
+                        push_message(&mut out, &channels, &header, &data, path)?
                     }
                     Record::Metadata(m) => out.metadata.push((m.name, m.metadata)),
                     Record::Footer(f) => finished = f.summary_start != 0,
