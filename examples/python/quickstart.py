@@ -29,7 +29,7 @@ def main() -> None:
     # 1. A CARE with scipy's signature: the double integrator.
     a = np.array([[0.0, 1.0], [0.0, 0.0]])
     b = np.array([[0.0], [1.0]])
-    x, k, e = ic.care(a, b, np.eye(2), np.eye(1))
+    x, e, k = ic.care(a, b, np.eye(2), np.eye(1))  # python-control's order: X, L, G
     print("LQR X =\n", x, "\nK =", k, "\nclosed-loop eigenvalues", e)
 
     # 2. The injection axis linearised at a moving operating point, and eq. (25).

@@ -146,6 +146,15 @@ pub fn riccati(e: &RiccatiError) -> Fail {
         E::SingularNewtonLimit { .. } => ("ImaginaryAxisError", "ImaginaryAxisEigenvalues"),
         E::RhoNotBracketed => ("RhoNotBracketedError", "RhoNotBracketed"),
         E::Core(c) | E::BothFailed { core: c, .. } => core_class(c),
+        E::DoublingSingular => ("NotConvergedError", "DoublingSingular"),
+        E::DoublingNotConverged => ("NotConvergedError", "DoublingNotConverged"),
+        E::NotSchurStable { .. } => ("NotStabilizingError", "NotSchurStable"),
+        E::DareCore(_) => ("RiccatiError", "DareCore"),
+        // The faer path's verdict decides (the fixed-size one is in the message).
+        E::DareBothFailed { faer, .. } => {
+            let inner = riccati(faer);
+            return Fail { message: e.to_string(), ..inner };
+        }
         _ => ("RiccatiError", "Other"),
     };
     let fail = Fail::new(class, e.to_string()).with("kind", kind);

@@ -6,13 +6,13 @@
 //!
 //! | function / class | what |
 //! |---|---|
-//! | `solve_lqr`, `solve_quadratic`, `solve_hinf`, `min_rho` | the Riccati solvers ([`riccati`]) |
+//! | `solve_lqr`, `solve_quadratic`, `solve_hinf`, `min_rho`, `solve_dare` | the Riccati solvers ([`riccati`]) |
 //! | `ImmServo`, `VelocityProfile`, `RobustTracker` | the plant, the reference and the controller ([`plant`]) |
 //! | `load_scenario_json`, `scenario_text`, `simulate`, `sweep` | scenarios, simulation, Monte Carlo ([`sim`]) |
 //! | `robustness_report` | the paper's design vs the estimating design ([`robustness`]) |
 //!
 //! Errors become the exception classes of `imm_control._errors` ([`errors`]). Long calls
-//! (`n > 8` solves, `min_rho`, `simulate`, `sweep`) release the GIL.
+//! (`n > 8` solves (CARE and DARE), `min_rho`, `simulate`, `sweep`) release the GIL.
 
 pub mod errors;
 pub mod plant;
@@ -29,6 +29,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(riccati::solve_quadratic, m)?)?;
     m.add_function(wrap_pyfunction!(riccati::solve_hinf, m)?)?;
     m.add_function(wrap_pyfunction!(riccati::min_rho, m)?)?;
+    m.add_function(wrap_pyfunction!(riccati::solve_dare, m)?)?;
     m.add_function(wrap_pyfunction!(sim::load_scenario_json, m)?)?;
     m.add_function(wrap_pyfunction!(sim::scenario_text, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;

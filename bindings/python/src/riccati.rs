@@ -1,5 +1,6 @@
 //! The Riccati functions: `solve_lqr` (scipy's `solve_continuous_are` without `e`/`s`),
-//! `solve_quadratic`, `solve_hinf` (the paper's eq. (25)) and `min_rho`.
+//! `solve_quadratic`, `solve_hinf` (the paper's eq. (25)), `min_rho` and `solve_dare` (scipy's
+//! `solve_discrete_are` without `e`/`s`).
 //!
 //! Glue only: numpy arrays in and out, the GIL released for `n > 8` solves and `min_rho`, and
 //! the errors mapped onto the Python classes ([`crate::errors::riccati`]). The solver is
@@ -10,7 +11,7 @@
 use crate::errors::{IntoPy, Res, riccati};
 use faer::Mat;
 use imm_core::riccati::MAX_N;
-use imm_riccati::Solution;
+use imm_riccati::{DareSolution, Solution};
 use numpy::ndarray::Array2;
 use numpy::{PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
@@ -142,4 +143,42 @@ pub fn min_rho<'py>(
         Ok((br.lo, br.hi))
     };
     py.detach(run).py_err(py)
+}
+
+/// The DARE diagnostics as a dict (eigenvalues as an `(n, 2)` array of real and imaginary
+/// parts).
+fn dare_diagnostics<'py>(py: Python<'py>, sol: &DareSolution) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("solver", sol.solver.name())?;
+    d.set_item("residual", sol.residual)?;
+    d.set_item("spectral_radius", sol.spectral_radius)?;
+    d.set_item("refinement_steps", sol.refinement_steps)?;
+    let ev = &sol.closed_loop_eigenvalues;
+    let e = Mat::from_fn(ev.len(), 2, |k, c| if c == 0 { ev[k].re } else { ev[k].im });
+    d.set_item("eigenvalues", to_py(py, &e))?;
+    let fallback = sol.fallback.as_ref().map(|e| format!("fixed-size solver: {e}"));
+    d.set_item("fallback_reason", fallback)?;
+    Ok(d)
+}
+
+/// `solve_discrete_are(a, b, q, r)`: the stabilising `X` of
+/// `A^T X A - X - A^T X B (R + B^T X B)^-1 B^T X A + Q = 0` ([`imm_riccati::solve_dare`]),
+/// with its diagnostics if asked for.
+#[pyfunction]
+#[pyo3(signature = (a, b, q, r, diagnostics = false))]
+pub fn solve_dare<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray2<'py, f64>,
+    b: PyReadonlyArray2<'py, f64>,
+    q: PyReadonlyArray2<'py, f64>,
+    r: PyReadonlyArray2<'py, f64>,
+    diagnostics: bool,
+) -> PyResult<XOut<'py>> {
+    let (a, b, q, r) = (from_py(&a), from_py(&b), from_py(&q), from_py(&r));
+    let sol = run(py, a.nrows(), || {
+        imm_riccati::solve_dare(a.as_ref(), b.as_ref(), q.as_ref(), r.as_ref())
+            .map_err(|e| riccati(&e))
+    })?;
+    let d = if diagnostics { Some(dare_diagnostics(py, &sol)?) } else { None };
+    Ok((to_py(py, &sol.x), d))
 }

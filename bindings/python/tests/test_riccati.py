@@ -53,14 +53,15 @@ def test_agrees_with_scipy_on_random_systems(n: int, k: int) -> None:
 def test_care_matches_control_lqr(n: int) -> None:
     rng = np.random.default_rng(77 + n)
     a, b, q, r = random_system(rng, n, 2)
-    x, k, e = ic.care(a, b, q, r)
+    x, e, k = ic.care(a, b, q, r)  # python-control's order: X, L (eigenvalues), G (gain)
     kc, xc, ec = control.lqr(a, b, q, r)
     assert np.linalg.norm(x - xc) <= 1e-9 * np.linalg.norm(xc)
     assert np.linalg.norm(k - kc) <= 1e-9 * np.linalg.norm(kc)
     assert np.allclose(np.sort_complex(e), np.sort_complex(np.asarray(ec)), rtol=1e-8, atol=1e-10)
-    xcare, _, gcare = control.care(a, b, q, r)
+    xcare, lcare, gcare = control.care(a, b, q, r)
     assert np.linalg.norm(x - xcare) <= 1e-9 * np.linalg.norm(xcare)
     assert np.linalg.norm(k - gcare) <= 1e-9 * np.linalg.norm(gcare)
+    assert np.allclose(np.sort_complex(e), np.sort_complex(np.asarray(lcare)), rtol=1e-8, atol=1e-10)
 
 
 def test_lists_and_integer_dtypes_are_converted_like_scipy() -> None:

@@ -3,6 +3,7 @@
 use core::fmt;
 
 use imm_core::riccati::RiccatiError as CoreError;
+use imm_core::sampled::DareError;
 
 use crate::validate::MAX_ABS_ENTRY;
 
@@ -229,6 +230,29 @@ pub enum Error {
     /// The fixed-size core solver refused the input (an input error: no other solver would do
     /// better).
     Core(CoreError),
+    /// A doubling step of the DARE solver ([`solve_dare`](crate::solve_dare)) met a singular
+    /// `I + G H`, or `R + B^T X B` is singular for the candidate `X`.
+    DoublingSingular,
+    /// The DARE doubling did not converge in
+    /// [`MAX_DOUBLING_STEPS`](crate::dare::MAX_DOUBLING_STEPS) steps or overflowed (no
+    /// stabilising solution: unit-circle closed-loop modes, or the pair is not stabilisable /
+    /// detectable).
+    DoublingNotConverged,
+    /// The closed loop `A - B K` of a DARE candidate is not Schur stable.
+    NotSchurStable {
+        /// Its spectral radius (largest eigenvalue modulus).
+        spectral_radius: f64,
+    },
+    /// imm-core's fixed-size DARE solver refused.
+    DareCore(DareError),
+    /// Both DARE paths failed: the fixed-size path's failure (its refusal, or the verdict on
+    /// its candidate) and the faer path's.
+    DareBothFailed {
+        /// The fixed-size path's failure.
+        core: Box<Error>,
+        /// The faer path's failure.
+        faer: Box<Error>,
+    },
     /// Both solvers failed: the core's numerical failure and the faer path's verdict.
     BothFailed {
         /// The fixed-size solver's failure.
@@ -317,6 +341,21 @@ impl fmt::Display for Error {
                 ratios[0], ratios[1], ratios[2]
             ),
             Self::RhoNotBracketed => f.write_str("could not bracket the minimal rho"),
+            Self::DoublingSingular => {
+                f.write_str("DARE: singular matrix (I + G H in a doubling step, or R + B^T X B)")
+            }
+            Self::DoublingNotConverged => f.write_str(
+                "DARE: doubling did not converge (unit-circle closed-loop modes, or not \
+                 stabilisable/detectable): no stabilising solution",
+            ),
+            Self::NotSchurStable { spectral_radius } => write!(
+                f,
+                "solution is not stabilising: spectral radius of A - B K = {spectral_radius:e}"
+            ),
+            Self::DareCore(e) => write!(f, "{e}"),
+            Self::DareBothFailed { core, faer } => {
+                write!(f, "{core} (fixed-size solver); {faer} (faer solver)")
+            }
             Self::Core(e) => write!(f, "{e}"),
             Self::BothFailed { core, faer } => {
                 write!(f, "{core} (fixed-size solver); {faer} (faer solver)")
@@ -330,7 +369,10 @@ impl std::error::Error for Error {
         match self {
             Self::Core(e) => Some(e),
             // The faer path's verdict is the one that decided; the core's is in the message.
-            Self::BothFailed { faer, .. } => Some(faer.as_ref()),
+            Self::BothFailed { faer, .. } | Self::DareBothFailed { faer, .. } => {
+                Some(faer.as_ref())
+            }
+            Self::DareCore(e) => Some(e),
             _ => None,
         }
     }

@@ -11,7 +11,10 @@
 //! LQR equation (scipy's `solve_continuous_are`); with the paper's eq. (25),
 //! `S = (2/r) B B^T - rho^-2 N N^T` ([`solve_hinf`], [`hinf_quadratic`]), the state-feedback
 //! H-infinity equation of docs/model.md section 5, and [`min_rho`] brackets its minimal
-//! attenuation level `rho*`.
+//! attenuation level `rho*`. [`solve_dare`] (module [`dare`]) solves the discrete-time
+//! equation `A^T X A - X - A^T X B (R + B^T X B)^-1 B^T X A + Q = 0` (scipy's
+//! `solve_discrete_are`) for its verified stabilising solution by structure-preserving doubling
+//! and Newton (Hewer) refinement.
 //!
 //! # Algorithm
 //! [`solve_care`] (module [`dispatch`]) hands `n <= 8` to the fixed-size, allocation-free
@@ -39,6 +42,7 @@
 
 pub mod balance;
 pub mod care;
+pub mod dare;
 mod dense;
 pub mod dispatch;
 pub mod eigvec;
@@ -55,6 +59,7 @@ pub use care::{
     DynDiagnostics, DynOptions, DynSolution, IMAG_AXIS_RTOL, MIN_RCOND_X1, PSD_RTOL, RESIDUAL_TOL,
     SubspaceMethod, solve_care_dyn,
 };
+pub use dare::{DareSolution, dare_residual, solve_dare, solve_dare_dyn};
 pub use dispatch::{Solution, Solver, solve_care, solve_hinf, solve_lqr, solve_quadratic};
 pub use error::{Error, Operand, Parameter, Quadratic};
 pub use imm_core::riccati::RhoBracket;

@@ -1,7 +1,9 @@
 """imm_control: optimal robust tracking control of the injection axis of an injection molding machine.
 
-Riccati solvers with scipy's and python-control's conventions, backed by a verified Rust solver
-(a fixed-size Hamiltonian-Schur solver for n <= 8, a faer eigenvector solver beyond), the
+Riccati solvers with scipy's and python-control's conventions (``solve_continuous_are``,
+``solve_discrete_are``, ``care``, ``lqr``, ``dare``, ``dlqr``), backed by verified Rust solvers
+(CARE: a fixed-size Hamiltonian-Schur solver for n <= 8, a faer eigenvector solver beyond; DARE:
+structure-preserving doubling with Newton refinement), the
 injection-axis plant and controller of the paper, closed-loop simulation, MCAP logs and Monte
 Carlo sweeps.
 
@@ -55,7 +57,11 @@ __version__ = "0.1.0"
 
 __all__ = [
     "solve_continuous_are",
+    "solve_discrete_are",
     "care",
+    "lqr",
+    "dare",
+    "dlqr",
     "solve_hinf_are",
     "min_rho",
     "ImmServo",
@@ -196,7 +202,9 @@ def solve_continuous_are(
     relative residual ``<= 1e-10`` and a Hurwitz closed loop; otherwise a :class:`RiccatiError`
     subclass is raised (never a wrong ``X``). ``e`` and ``s`` are reduced to the standard form
     in numpy (``A <- E^-1 A``, ``B <- E^-1 B``; ``A <- A - B R^-1 S^T``, ``Q <- Q - S R^-1 S^T``).
-    ``balanced`` is accepted for compatibility: the solvers always balance (symplectically).
+    ``e`` must have a condition number at most 1e8 (else :class:`RiccatiError`, ``kind ==
+    "EIllConditioned"``). ``balanced`` is accepted for compatibility: the solvers always balance
+    (symplectically).
     With ``return_diagnostics=True`` also returns a dict (``solver``, ``residual``,
     ``min_eig_x``, ``max_re_closed_loop``, ``rcond_x1``, ``refinement_steps``, ``eigenvalues``
     of the closed loop, ``fallback_reason``).
@@ -215,6 +223,21 @@ def solve_continuous_are(
     return x
 
 
+#: Largest 2-norm condition number of ``E`` that is reduced to the standard form (``A <- E^-1 A``,
+#: ``B <- E^-1 B``, ``X = E^-T Y E^-1``). The reduction perturbs the data by up to
+#: ``cond(E) eps`` relative; at this limit that is 2e-8, the accuracy a returned ``X`` must at
+#: least have, so a worse-conditioned ``E`` is refused (``RiccatiError``, ``kind``
+#: ``"EIllConditioned"``) instead of being solved inaccurately.
+_E_MAX_COND = 1e8
+
+
+def _e_error(message: str) -> RiccatiError:
+    err = RiccatiError(message)
+    err.kind = "EIllConditioned"
+    err.field = "e"
+    return err
+
+
 def _reduce(
     a: FloatArray,
     b: FloatArray,
@@ -223,6 +246,10 @@ def _reduce(
     e: Optional[FloatArray],
     s: Optional[FloatArray],
 ) -> Tuple[FloatArray, FloatArray, FloatArray, Any]:
+    """The standard form of a Riccati equation with a descriptor ``e`` and a cross term ``s``
+    (the same reduction for the CARE and the DARE): ``A <- E^-1 A``, ``B <- E^-1 B``, then
+    ``A <- A - B R^-1 S^T``, ``Q <- Q - S R^-1 S^T``; returns those and the map from the
+    standard solution ``Y`` to ``X = E^-T Y E^-1``."""
     n = a.shape[0]
     if a.shape != (n, n):
         raise ValueError(f"a must be square, got shape {a.shape}")
@@ -237,8 +264,12 @@ def _reduce(
             raise ValueError(f"e must have shape ({n}, {n}), got {e.shape}")
         if not np.all(np.isfinite(e)):
             raise NonFiniteError("e contains NaN or infinity")
-        if np.linalg.cond(e) > 1.0 / np.finfo(float).eps:
-            raise ValueError("e is singular")
+        cond = float(np.linalg.cond(e))
+        if not cond <= _E_MAX_COND:
+            raise _e_error(
+                f"e is singular or ill-conditioned (condition number {cond:.3e} > "
+                f"{_E_MAX_COND:.0e}): the reduction to the standard form would not be accurate"
+            )
         einv = np.linalg.inv(e)
         a = einv @ a
         b = einv @ b
@@ -247,7 +278,15 @@ def _reduce(
             raise ValueError(f"s must have shape ({n}, {m}), got {s.shape}")
         if not np.all(np.isfinite(s)):
             raise NonFiniteError("s contains NaN or infinity")
-        rinv_st = np.linalg.solve(r, s.T)
+        if not np.all(np.isfinite(r)):
+            raise NonFiniteError("r contains NaN or infinity")
+        try:
+            rinv_st = np.linalg.solve(r, s.T)
+        except np.linalg.LinAlgError:
+            err = SingularRError("r is singular (not invertible)")
+            err.kind = "SingularR"
+            err.field = "r"
+            raise err from None
         a = a - b @ rinv_st
         q = q - s @ rinv_st
         q = 0.5 * (q + q.T)
@@ -261,17 +300,240 @@ def _reduce(
     return a, b, q, unscale
 
 
+def _control_args(
+    a: ArrayLike,
+    b: ArrayLike,
+    q: ArrayLike,
+    r: Optional[ArrayLike],
+    s: Optional[ArrayLike],
+    e: Optional[ArrayLike],
+) -> Tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, Optional[FloatArray], Optional[FloatArray]
+]:
+    am, bm, qm = _mat(a, "a"), _mat(b, "b"), _mat(q, "q")
+    rm = np.eye(bm.shape[1]) if r is None else _mat(r, "r")
+    sm = None if s is None else _mat(s, "s")
+    em = None if e is None else _mat(e, "e")
+    return am, bm, qm, rm, sm, em
+
+
+def _closed_loop(acl: FloatArray, e: Optional[FloatArray]) -> NDArray[np.complex128]:
+    """The eigenvalues of ``acl`` (of the pencil ``(acl, E)``: those of ``E^-1 acl``, ``E``
+    being well-conditioned, see ``_E_MAX_COND``)."""
+    m = acl if e is None else np.linalg.solve(e, acl)
+    ev: NDArray[np.complex128] = np.linalg.eigvals(m).astype(np.complex128)
+    return ev
+
+
 def care(
-    a: ArrayLike, b: ArrayLike, q: ArrayLike, r: ArrayLike
+    A: ArrayLike,
+    B: ArrayLike,
+    Q: ArrayLike,
+    R: Optional[ArrayLike] = None,
+    S: Optional[ArrayLike] = None,
+    E: Optional[ArrayLike] = None,
+    stabilizing: bool = True,
+) -> Tuple[FloatArray, NDArray[np.complex128], FloatArray]:
+    """The continuous-time algebraic Riccati equation with python-control's signature and result:
+    ``X, L, G = care(A, B, Q, R=None, S=None, E=None, stabilizing=True)`` solves
+
+    ``A^T X E + E^T X A - (E^T X B + S) R^-1 (B^T X E + S^T) + Q = 0``
+
+    (``E = I``, ``S = 0``, ``R = I`` by default) and returns the solution ``X``, the closed-loop
+    eigenvalues ``L`` (of ``A - B G``; with ``E``, the generalised eigenvalues of the pencil
+    ``(A - B G, E)``) and the gain ``G = R^-1 (B^T X E + S^T)`` (``u = -G x``).
+
+    ``stabilizing=True`` returns the stabilising ``X`` (``L`` in the open left half plane), as
+    :func:`solve_continuous_are` computes and verifies it. ``stabilizing=False`` returns the
+    anti-stabilising ``X`` (``L`` in the open right half plane; what python-control returns
+    with slycot): ``X = -Y`` with ``Y`` the verified stabilising solution of the standard-form
+    equation with ``-A``, which exists when ``(-A, B)`` is stabilisable. ``E`` is reduced to
+    the standard form when its condition number is at most 1e8; a worse ``E`` raises
+    :class:`RiccatiError` (``kind == "EIllConditioned"``). Unlike python-control, no ``method``
+    argument: there is one solver.
+
+    >>> import numpy as np, imm_control as ic
+    >>> X, L, G = ic.care([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2))
+    >>> bool(np.allclose(G, [[1.0, np.sqrt(3)]]))
+    True
+    >>> bool(np.all(L.real < 0))
+    True
+    """
+    am, bm, qm, rm, sm, em = _control_args(A, B, Q, R, S, E)
+    if stabilizing:
+        x = solve_continuous_are(am, bm, qm, rm, e=em, s=sm)
+    else:
+        ar, br, qr, unscale = _reduce(am, bm, qm, rm, em, sm)
+        x = unscale(-_native.solve_lqr(-ar, br, qr, rm, False)[0])
+    ex = x if em is None else x @ em
+    g: FloatArray = np.linalg.solve(rm, bm.T @ ex + (0.0 if sm is None else sm.T))
+    return x, _closed_loop(am - bm @ g, em), g
+
+
+def lqr(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: Optional[ArrayLike] = None
 ) -> Tuple[FloatArray, FloatArray, NDArray[np.complex128]]:
-    """LQR: ``(X, K, E)`` with ``X`` the stabilising CARE solution, ``K = R^-1 B^T X`` the gain
-    (``u = -K x``) and ``E`` the closed-loop eigenvalues of ``A - B K`` (python-control's
-    ``lqr`` returns the same three as ``(K, X, E)``)."""
-    am, bm, rm = _mat(a, "a"), _mat(b, "b"), _mat(r, "r")
-    x = solve_continuous_are(am, bm, q, rm)
-    k: FloatArray = np.linalg.solve(rm, bm.T @ x)
-    ev: NDArray[np.complex128] = np.linalg.eigvals(am - bm @ k).astype(np.complex128)
-    return x, k, ev
+    """The continuous-time LQR with python-control's convention: ``K, S, E = lqr(A, B, Q, R,
+    N=None)`` minimises ``int x^T Q x + u^T R u + 2 x^T N u dt`` for ``dx/dt = A x + B u``
+    and returns the gain ``K`` (``u = -K x``), the stabilising Riccati solution ``S`` and the
+    closed-loop eigenvalues ``E`` of ``A - B K`` (:func:`care` with ``S = N``; state-space
+    system objects are not accepted, pass the matrices).
+
+    >>> import numpy as np, imm_control as ic
+    >>> K, S, E = ic.lqr([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), 1.0)
+    >>> bool(np.allclose(K, [[1.0, np.sqrt(3)]]))
+    True
+    """
+    x, ev, k = care(A, B, Q, R, S=N)
+    return k, x, ev
+
+
+def _dare_solution(
+    a: FloatArray,
+    b: FloatArray,
+    q: FloatArray,
+    r: FloatArray,
+    e: Optional[FloatArray],
+    s: Optional[FloatArray],
+    return_diagnostics: bool,
+) -> Tuple[FloatArray, Diagnostics]:
+    if e is not None or s is not None:
+        ar, br, qr, unscale = _reduce(a, b, q, r, e, s)
+        x, d = _native.solve_dare(ar, br, qr, r, return_diagnostics)
+        x = unscale(x)
+    else:
+        x, d = _native.solve_dare(a, b, q, r, return_diagnostics)
+    return x, _diag(d)
+
+
+@overload
+def solve_discrete_are(
+    a: ArrayLike,
+    b: ArrayLike,
+    q: ArrayLike,
+    r: ArrayLike,
+    e: Optional[ArrayLike] = ...,
+    s: Optional[ArrayLike] = ...,
+    balanced: bool = ...,
+    *,
+    return_diagnostics: Literal[False] = ...,
+) -> FloatArray: ...
+
+
+@overload
+def solve_discrete_are(
+    a: ArrayLike,
+    b: ArrayLike,
+    q: ArrayLike,
+    r: ArrayLike,
+    e: Optional[ArrayLike] = ...,
+    s: Optional[ArrayLike] = ...,
+    balanced: bool = ...,
+    *,
+    return_diagnostics: Literal[True],
+) -> Tuple[FloatArray, Diagnostics]: ...
+
+
+def solve_discrete_are(
+    a: ArrayLike,
+    b: ArrayLike,
+    q: ArrayLike,
+    r: ArrayLike,
+    e: Optional[ArrayLike] = None,
+    s: Optional[ArrayLike] = None,
+    balanced: bool = True,
+    *,
+    return_diagnostics: bool = False,
+) -> Union[FloatArray, Tuple[FloatArray, Diagnostics]]:
+    """Solves the discrete-time algebraic Riccati equation, with scipy's signature and meaning:
+
+    ``A^T X A - X - (A^T X B + S) (R + B^T X B)^-1 (B^T X A + S^T) + Q = 0`` (``E^T X E`` in
+    place of ``X`` with ``e``) for the stabilising ``X`` (all eigenvalues of the closed loop
+    ``A - B K``, ``K = (R + B^T X B)^-1 (B^T X A + S^T)``, inside the unit circle).
+
+    The Rust solver (``imm_riccati::solve_dare``): for ``n <= 8`` the fixed-size doubling solver
+    of the core, falling back to the faer doubling solver on a refusal or a failed
+    verification, larger ``n`` the faer one; both candidates are refined by Newton (Hewer)
+    steps. The returned ``X`` always has a relative residual ``<= 1e-10`` and a closed-loop
+    spectral radius ``< 1``; otherwise a :class:`RiccatiError` subclass is raised (never a wrong
+    ``X``). ``R`` must be invertible (:class:`SingularRError` otherwise; scipy's extended pencil
+    also handles a singular ``R``). ``e`` (condition number at most 1e8, else
+    :class:`RiccatiError` with ``kind == "EIllConditioned"``) and ``s`` are reduced to the
+    standard form in numpy as for :func:`solve_continuous_are`. ``balanced`` is accepted for
+    compatibility and ignored: the doubling iterates on the matrices themselves (no pencil to
+    balance), and the Newton refinement and the residual check decide the accuracy. With
+    ``return_diagnostics=True`` also returns a dict (``solver``, ``residual``,
+    ``spectral_radius``, ``refinement_steps``, ``eigenvalues`` of the closed loop,
+    ``fallback_reason``).
+
+    >>> import numpy as np, imm_control as ic
+    >>> x = ic.solve_discrete_are([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 2.0], [2.0, 4.0]], 1.0)
+    >>> bool(np.allclose(x, [[1.0, 2.0], [2.0, 2.0 + np.sqrt(5)]]))
+    True
+    """
+    del balanced
+    am, bm, qm, rm = _mat(a, "a"), _mat(b, "b"), _mat(q, "q"), _mat(r, "r")
+    em = None if e is None else _mat(e, "e")
+    sm = None if s is None else _mat(s, "s")
+    x, d = _dare_solution(am, bm, qm, rm, em, sm, return_diagnostics)
+    if return_diagnostics:
+        return x, d
+    return x
+
+
+def dare(
+    A: ArrayLike,
+    B: ArrayLike,
+    Q: ArrayLike,
+    R: Optional[ArrayLike] = None,
+    S: Optional[ArrayLike] = None,
+    E: Optional[ArrayLike] = None,
+    stabilizing: bool = True,
+) -> Tuple[FloatArray, NDArray[np.complex128], FloatArray]:
+    """The discrete-time algebraic Riccati equation with python-control's signature and result:
+    ``X, L, G = dare(A, B, Q, R=None, S=None, E=None, stabilizing=True)`` solves
+
+    ``A^T X A - E^T X E - (A^T X B + S) (B^T X B + R)^-1 (B^T X A + S^T) + Q = 0``
+
+    (``E = I``, ``S = 0``, ``R = I`` by default) with :func:`solve_discrete_are` and returns
+    the stabilising ``X``, the closed-loop eigenvalues ``L`` (of ``A - B G``; with ``E``, of the
+    pencil ``(A - B G, E)``) and the gain ``G = (B^T X B + R)^-1 (B^T X A + S^T)``.
+    ``stabilizing=False`` (python-control returns the anti-stabilising solution with slycot)
+    raises ``NotImplementedError``: no solver for it here.
+
+    >>> import numpy as np, imm_control as ic
+    >>> X, L, G = ic.dare([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 2.0], [2.0, 4.0]])
+    >>> bool(np.all(np.abs(L) < 1))
+    True
+    """
+    if not stabilizing:
+        raise NotImplementedError(
+            "dare(stabilizing=False): the anti-stabilising DARE solution is not implemented "
+            "(only the stabilising one is computed and verified)"
+        )
+    am, bm, qm, rm, sm, em = _control_args(A, B, Q, R, S, E)
+    x, _ = _dare_solution(am, bm, qm, rm, em, sm, False)
+    rhs = bm.T @ x @ am + (0.0 if sm is None else sm.T)
+    g: FloatArray = np.linalg.solve(bm.T @ x @ bm + rm, rhs)
+    return x, _closed_loop(am - bm @ g, em), g
+
+
+def dlqr(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: Optional[ArrayLike] = None
+) -> Tuple[FloatArray, FloatArray, NDArray[np.complex128]]:
+    """The discrete-time LQR with python-control's convention: ``K, S, E = dlqr(A, B, Q, R,
+    N=None)`` minimises ``sum x^T Q x + u^T R u + 2 x^T N u`` for ``x[k+1] = A x[k] + B u[k]``
+    and returns the gain ``K`` (``u = -K x``), the stabilising DARE solution ``S`` and the
+    closed-loop eigenvalues ``E`` of ``A - B K`` (:func:`dare` with ``S = N``; matrices only,
+    no system objects).
+
+    >>> import numpy as np, imm_control as ic
+    >>> K, S, E = ic.dlqr([[1.0]], [[1.0]], [[1.0]], [[1.0]])
+    >>> bool(np.isclose(S[0, 0], (1 + np.sqrt(5)) / 2))
+    True
+    """
+    x, ev, k = dare(A, B, Q, R, S=N)
+    return k, x, ev
 
 
 def _hinf_args(
