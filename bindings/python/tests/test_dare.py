@@ -182,7 +182,8 @@ def test_care_anti_stabilising(n: int) -> None:
     a, b, q, r = random_system(rng, n, 2)
     e = np.eye(n) + 0.1 * rng.standard_normal((n, n))
     s = 0.1 * rng.standard_normal((n, 2))
-    for kw in ({}, {"S": s, "E": e}):
+    cases: List[Dict[str, Any]] = [{}, {"S": s, "E": e}]
+    for kw in cases:
         x, ev, g = ic.care(a, b, q, r, stabilizing=False, **kw)
         ee = kw.get("E", np.eye(n))
         ss = kw.get("S", np.zeros((n, 2)))
