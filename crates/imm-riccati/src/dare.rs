@@ -37,10 +37,10 @@
 //! `bindings/python/tests/test_dare.py` asserts 1e-9). On the DAREX collection (SLICOT BB02AD,
 //! 29 instances, 50-digit references; `bindings/python/tests/test_darex_collection.py`) every
 //! instance with an invertible `R` is solved with a forward error at most scipy's: 4e-10 on
-//! 2.5 at `tau = 1e8` (scipy 1.8e-8), 1.3e-11 on 2.1 at `r = 1e7` (scipy 1.1e-8), below 1e-13
+//! 2.5 at `tau = 1e8` (scipy 1.8e-8), 8.2e-12 on 2.1 at `r = 1e7` (scipy 1.1e-8), below 1e-13
 //! elsewhere; the three with a singular `R` (1.1, 1.2, 1.4) are refused
-//! ([`Error::SingularR`]). The fixed-size path's forward errors are within 2x of the faer
-//! path's or at the `10 cond eps` rounding level there (`tests/dare.rs`).
+//! ([`Error::SingularR`]). The fixed-size path's forward errors are within 3.3x of the faer
+//! path's (`tests/dare.rs` asserts 4x) or at the `10 cond eps` rounding level there.
 
 use faer::prelude::Solve;
 use faer::{Mat, MatRef, c64};
