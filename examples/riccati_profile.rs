@@ -6,16 +6,18 @@
 //! prints how many calls were chord-only, refreshed or cold), `warm_newton` =
 //! `riccati/n4_f64_warm_newton`, `warm_default` = `riccati/n4_f64_warm_default`; `tick_every`
 //! and `tick_warm` = `tick/every_tick_f64` and `tick/warm_f64` (controller ticks); `n8` =
-//! `riccati/n8_f64` (its random `N = 8` LQR problem, default options); and `vd1` = one
+//! `riccati/n8_f64` (its random `N = 8` LQR problem, default options); `min_rho` =
+//! `riccati/min_rho_n4` (the bisection for `rho*` to rtol 1e-3, default options; its infeasible
+//! `rho` are the solver's refusal paths, which the other modes do not reach); and `vd1` = one
 //! `closed_loop/vd1_every_tick` run.
 
 use imm_control::core::control::GainPolicy;
-use imm_control::core::riccati::{Options, RefineKind, Refiner, refine_care, solve_care};
+use imm_control::core::riccati::{Options, RefineKind, Refiner, min_rho, refine_care, solve_care};
 use std::hint::black_box;
 
 #[path = "../benches/support/imm_case.rs"]
 mod imm_case;
-use imm_case::{Walk, design, stroke};
+use imm_case::{Walk, design, imm, stroke};
 #[path = "../benches/support/n8_case.rs"]
 mod n8_case;
 #[path = "../benches/support/tick_case.rs"]
@@ -78,6 +80,18 @@ fn main() {
         println!(
             "{mode}: {reps} solves, {steps} steps kept; {chord} chord-only, {refreshed} refreshed, {cold} cold"
         );
+        return;
+    }
+    if mode == "min_rho" {
+        // The call of `riccati/min_rho_n4`: `S = hinf_quadratic(B, 0.1, rho, I)` bisected.
+        let (_, b) = imm(imm_case::X0.into());
+        let n = nalgebra::SMatrix::<f64, 4, 4>::identity();
+        let mut hi = 0.0;
+        for _ in 0..reps {
+            let bracket = min_rho(black_box(&a), black_box(&b), black_box(&q), 0.1, &n, 1e-3, &o);
+            hi = bracket.expect("the IMM design has a rho*").hi;
+        }
+        println!("{mode}: {reps} bisections, rho* <= {hi}");
         return;
     }
     if mode == "n8" {
