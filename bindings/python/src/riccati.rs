@@ -9,7 +9,7 @@
 //! returned `X`.
 
 use crate::errors::{IntoPy, Res, riccati};
-use faer::Mat;
+use faer::{Mat, c64};
 use imm_core::riccati::MAX_N;
 use imm_riccati::{DareSolution, Solution};
 use numpy::ndarray::Array2;
@@ -42,11 +42,15 @@ fn diagnostics<'py>(py: Python<'py>, sol: &Solution) -> PyResult<Bound<'py, PyDi
     d.set_item("max_re_closed_loop", sol.max_re_closed_loop)?;
     d.set_item("rcond_x1", sol.rcond_x1)?;
     d.set_item("refinement_steps", sol.refinement_steps)?;
-    let ev = &sol.closed_loop_eigenvalues;
-    let e = Mat::from_fn(ev.len(), 2, |k, c| if c == 0 { ev[k].re } else { ev[k].im });
-    d.set_item("eigenvalues", to_py(py, &e))?;
+    d.set_item("eigenvalues", eigenvalue_columns(py, &sol.closed_loop_eigenvalues))?;
     d.set_item("fallback_reason", sol.fallback.map(|e| format!("fixed-size solver: {e}")))?;
     Ok(d)
+}
+
+/// Closed-loop eigenvalues as an `n x 2` float64 array of real and imaginary parts (the facade
+/// joins them into complex numbers).
+fn eigenvalue_columns<'py>(py: Python<'py>, ev: &[c64]) -> Bound<'py, PyArray2<f64>> {
+    to_py(py, &Mat::from_fn(ev.len(), 2, |k, c| if c == 0 { ev[k].re } else { ev[k].im }))
 }
 
 fn output<'py>(py: Python<'py>, sol: &Solution, diagnostics_too: bool) -> PyResult<XOut<'py>> {
@@ -153,9 +157,7 @@ fn dare_diagnostics<'py>(py: Python<'py>, sol: &DareSolution) -> PyResult<Bound<
     d.set_item("residual", sol.residual)?;
     d.set_item("spectral_radius", sol.spectral_radius)?;
     d.set_item("refinement_steps", sol.refinement_steps)?;
-    let ev = &sol.closed_loop_eigenvalues;
-    let e = Mat::from_fn(ev.len(), 2, |k, c| if c == 0 { ev[k].re } else { ev[k].im });
-    d.set_item("eigenvalues", to_py(py, &e))?;
+    d.set_item("eigenvalues", eigenvalue_columns(py, &sol.closed_loop_eigenvalues))?;
     let fallback = sol.fallback.as_ref().map(|e| format!("fixed-size solver: {e}"));
     d.set_item("fallback_reason", fallback)?;
     Ok(d)
