@@ -36,6 +36,13 @@
 #define IMM_DESIGN_ROBUST 3
 
 /*
+ Design: the fixed-gain law `u = sat(u_d - K (x - x_d))` with `K = ImmConfig::gain` and the
+ flat feedforward `u_d`, reference state `x_d` of the nominal plant (docs/model.md section
+ 4); nothing is designed or solved. All four states measured.
+ */
+#define IMM_DESIGN_GAIN 4
+
+/*
  Reference `ImmConfig::reference`: profile vd1 (docs/model.md section 8).
  */
 #define IMM_REFERENCE_VD1 0
@@ -259,6 +266,10 @@ typedef enum ImmField {
    `blend`.
    */
   IMM_FIELD_BLEND,
+  /*
+   `gain` (not finite).
+   */
+  IMM_FIELD_GAIN,
 } ImmField;
 
 #if defined(IMM_TARGET_NONE)
@@ -402,6 +413,11 @@ typedef struct ImmConfig {
    The stage table (`IMM_REFERENCE_STAGES`).
    */
   struct ImmStage stages[8];
+  /*
+   Feedback gain K of `IMM_DESIGN_GAIN` \[V/(rad/s), V/Pa, V/m, V/(m/s)\] (finite);
+   unused otherwise.
+   */
+  imm_real gain[4];
 } ImmConfig;
 
 /*
@@ -456,7 +472,9 @@ const char *imm_version(void);
 /*
  Fills `*cfg` with the default configuration (`ImmParams::default()`, the paper's
  every-tick design, ts = 0.5 ms, all sensors, u in \[0, 3.14\] V, no pressure limit,
- profile vd1, a 10 ms blend for a stage table).
+ profile vd1, a 10 ms blend for a stage table, the gain of `IMM_DESIGN_GAIN`
+ {0.0475, 2.30e-5, 30.0, 174.0}: the paper's design-point gain to three digits,
+ docs/model.md section 6).
 
  # Safety
  `cfg` is null or points to writable memory for one `ImmConfig`.

@@ -31,8 +31,8 @@ use imm_core::control::{
 use imm_core::estimate::KalmanDesign;
 use imm_core::plant::{ImmParams, ImmServo, ParameterError};
 use imm_core::reference::{self, MAX_STAGES, ProfileError, Stage, VelocityProfile};
-use imm_core::rk4_step;
-use nalgebra::{SVector, Vector1};
+use imm_core::{Real, rk4_step};
+use nalgebra::{SMatrix, SVector, Vector1};
 
 /// The scalar of the C API: `float` on bare-metal targets, `double` on the host.
 #[cfg(target_os = "none")]
@@ -54,6 +54,10 @@ pub const IMM_DESIGN_PAPER_FROZEN: u32 = 2;
 /// Design: `ConstrainedTracker20` (Kalman filter of state and load, 20-tick plan with the
 /// drive limits and the pressure limit `p_max`, ADMM).
 pub const IMM_DESIGN_ROBUST: u32 = 3;
+/// Design: the fixed-gain law `u = sat(u_d - K (x - x_d))` with `K = ImmConfig::gain` and the
+/// flat feedforward `u_d`, reference state `x_d` of the nominal plant (docs/model.md section
+/// 4); nothing is designed or solved. All four states measured.
+pub const IMM_DESIGN_GAIN: u32 = 4;
 
 /// Reference `ImmConfig::reference`: profile vd1 (docs/model.md section 8).
 pub const IMM_REFERENCE_VD1: u32 = 0;
@@ -169,6 +173,8 @@ pub enum ImmField {
     IMM_FIELD_STAGES,
     /// `blend`.
     IMM_FIELD_BLEND,
+    /// `gain` (not finite).
+    IMM_FIELD_GAIN,
 }
 
 /// The plant parameters (`imm_core::plant::ImmParams` without the command limits, which are
@@ -244,6 +250,9 @@ pub struct ImmConfig {
     pub stop: u32,
     /// The stage table (`IMM_REFERENCE_STAGES`).
     pub stages: [ImmStage; 8],
+    /// Feedback gain K of `IMM_DESIGN_GAIN` \[V/(rad/s), V/Pa, V/m, V/(m/s)\] (finite);
+    /// unused otherwise.
+    pub gain: [imm_real; 4],
 }
 
 /// What one `imm_tick` returns.
@@ -266,15 +275,63 @@ pub struct ImmOutput {
 
 const MAGIC: u32 = 0x494D_4D43; // "IMMC"
 
+/// The fixed-gain law of `IMM_DESIGN_GAIN`: `u = sat(u_d - K (x - x_d))`, the flat reference
+/// `(x_d, u_d)` of the nominal plant at the tick's profile sample. The operations and their
+/// order are those of `examples/firmware/src/scenario.rs` `FrozenGain` (`r.u - (K (x -
+/// r.x))[0]`, then the saturation), so the command is bit-identical to the Rust firmware's
+/// in the same scalar (the unit test `gain_law_is_the_firmware_frozen_gain` checks f32 and
+/// f64). A non-finite measurement or an overflowing product applies the feedforward alone
+/// (saturated; a non-finite feedforward: `u_min`) and reports `IMM_STATUS_MEASUREMENT_FAULT`.
+#[derive(Clone, Copy, Debug)]
+struct GainLaw<T: Real> {
+    plant: ImmServo<T>,
+    k: SMatrix<T, 1, 4>,
+    u_min: T,
+    u_max: T,
+}
+
+/// What the gain law returns for one tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct GainTick<T> {
+    u: T,
+    u_ff: T,
+    u_unsat: T,
+    x_ref: SVector<T, 4>,
+    status: u32,
+}
+
+impl<T: Real> GainLaw<T> {
+    fn update(&self, y: &SVector<T, 4>, sample: &reference::FlatSample<T>) -> GainTick<T> {
+        let r = self.plant.flat_reference(sample);
+        let measured = y.iter().all(|v| v.finite());
+        let v = if measured { r.u - (self.k * (y - r.x))[0] } else { T::NAN };
+        let (v, status) = if v.finite() {
+            (v, 0)
+        } else {
+            (if r.u.finite() { r.u } else { self.u_min }, IMM_STATUS_MEASUREMENT_FAULT)
+        };
+        let (u, sat) = if v < self.u_min {
+            (self.u_min, IMM_STATUS_SATURATED_LOW)
+        } else if v > self.u_max {
+            (self.u_max, IMM_STATUS_SATURATED_HIGH)
+        } else {
+            (v, 0)
+        };
+        GainTick { u, u_ff: r.u, u_unsat: v, x_ref: r.x, status: status | sat }
+    }
+}
+
 #[derive(Clone, Copy)]
 #[repr(C)]
 union Body {
     paper: RobustTracker<imm_real>,
     robust: ConstrainedTracker20<imm_real>,
+    gain: GainLaw<imm_real>,
 }
 
 const KIND_PAPER: u32 = 1;
 const KIND_ROBUST: u32 = 2;
+const KIND_GAIN: u32 = 3;
 
 /// The controller as it lies in the caller's memory. `magic` is `MAGIC` xor the low 32 bits
 /// of the address, so a copied or never-initialised buffer is rejected; `kind` selects the
@@ -307,7 +364,7 @@ pub extern "C" fn imm_version() -> *const c_char {
 }
 
 /// The default configuration: `ImmParams::default()`, the paper's every-tick design, ts =
-/// 0.5 ms, all sensors, u in [0, 3.14] V, no pressure limit, profile vd1.
+/// 0.5 ms, all sensors, u in [0, 3.14] V, no pressure limit, profile vd1, [`DEFAULT_GAIN`].
 fn config_default() -> ImmConfig {
     let p = ImmParams::<imm_real>::default();
     ImmConfig {
@@ -337,12 +394,20 @@ fn config_default() -> ImmConfig {
         blend: 0.01,
         stop: 1,
         stages: [ImmStage { velocity: 0.0, stroke: 0.0 }; MAX_STAGES],
+        gain: DEFAULT_GAIN.map(|g| g as imm_real),
     }
 }
 
+/// Default `ImmConfig::gain` \[V/(rad/s), V/Pa, V/m, V/(m/s)\]: the SI gain of the paper's
+/// default design at 100 mm/s to three digits (docs/model.md section 6), the constant
+/// `FROZEN_GAIN_SI` of the Rust firmware's frozen-gain baseline (`examples/firmware/src/scenario.rs`).
+const DEFAULT_GAIN: [f64; 4] = [0.0475, 2.30e-5, 30.0, 174.0];
+
 /// Fills `*cfg` with the default configuration (`ImmParams::default()`, the paper's
 /// every-tick design, ts = 0.5 ms, all sensors, u in \[0, 3.14\] V, no pressure limit,
-/// profile vd1, a 10 ms blend for a stage table).
+/// profile vd1, a 10 ms blend for a stage table, the gain of `IMM_DESIGN_GAIN`
+/// {0.0475, 2.30e-5, 30.0, 174.0}: the paper's design-point gain to three digits,
+/// docs/model.md section 6).
 ///
 /// # Safety
 /// `cfg` is null or points to writable memory for one `ImmConfig`.
@@ -504,6 +569,22 @@ fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
             let t = ConstrainedTracker20::new(plant, d).map_err(design_error)?;
             Ok(Slot { magic, kind: KIND_ROBUST, profile, body: Body { robust: t } })
         }
+        IMM_DESIGN_GAIN => {
+            if cfg.sensor_mask != IMM_SENSOR_ALL {
+                return Err(invalid(ImmField::IMM_FIELD_SENSOR_MASK));
+            }
+            if !cfg.gain.iter().all(|g| g.is_finite()) {
+                return Err(invalid(ImmField::IMM_FIELD_GAIN));
+            }
+            let g = &cfg.gain;
+            let law = GainLaw {
+                plant,
+                k: SMatrix::<imm_real, 1, 4>::new(g[0], g[1], g[2], g[3]),
+                u_min: cfg.u_min,
+                u_max: cfg.u_max,
+            };
+            Ok(Slot { magic, kind: KIND_GAIN, profile, body: Body { gain: law } })
+        }
         _ => Err(invalid(ImmField::IMM_FIELD_DESIGN)),
     }
 }
@@ -575,7 +656,8 @@ unsafe fn slot_mut<'a>(mem: *mut c_void) -> Result<&'a mut Slot, ImmStatus> {
     // SAFETY: non-null and aligned (checked); the caller promises the bytes are readable.
     // `magic` and `kind` are u32 (valid for any bit pattern).
     let (magic, kind) = unsafe { ((*slot).magic, (*slot).kind) };
-    if magic != MAGIC ^ (slot as usize as u32) || !(kind == KIND_PAPER || kind == KIND_ROBUST) {
+    let known = matches!(kind, KIND_PAPER | KIND_ROBUST | KIND_GAIN);
+    if magic != MAGIC ^ (slot as usize as u32) || !known {
         return Err(ImmStatus::IMM_NOT_INITIALIZED);
     }
     // SAFETY: the magic of this address and a valid kind mean `imm_init` wrote a Slot here
@@ -612,6 +694,19 @@ fn tick(slot: &mut Slot, y: &[imm_real; 4], t: imm_real) -> ImmOutput {
             u_unsat: o.u_unsat,
             x_ref: [r.x[0], r.x[1], r.x[2], r.x[3]],
             status,
+            phase: IMM_PHASE_NONE,
+        }
+    } else if slot.kind == KIND_GAIN {
+        // SAFETY: kind KIND_GAIN is only written with the `gain` field (`build`).
+        let c = unsafe { &slot.body.gain };
+        let o = c.update(&y, &sample);
+        let x = o.x_ref;
+        ImmOutput {
+            u: o.u,
+            u_ff: o.u_ff,
+            u_unsat: o.u_unsat,
+            x_ref: [x[0], x[1], x[2], x[3]],
+            status: o.status,
             phase: IMM_PHASE_NONE,
         }
     } else {
@@ -702,6 +797,8 @@ pub unsafe extern "C" fn imm_reset(mem: *mut c_void) -> ImmStatus {
     if slot.kind == KIND_PAPER {
         // SAFETY: kind KIND_PAPER is only written with the `paper` field.
         unsafe { slot.body.paper.reset() };
+    } else if slot.kind == KIND_GAIN {
+        // the gain law has no state
     } else {
         // SAFETY: the other accepted kind, KIND_ROBUST, is only written with `robust`.
         unsafe { slot.body.robust.reset() };
@@ -840,5 +937,63 @@ fn panic(_info: &core::panic::PanicInfo) -> ! {
     // drive's watchdog resets it.
     loop {
         core::hint::spin_loop();
+    }
+}
+
+/// The Rust firmware's frozen-gain law (`FrozenGain`), for the unit test of the gain law.
+#[cfg(test)]
+// The firmware crate lints its own file.
+#[allow(clippy::all)]
+#[path = "../../../examples/firmware/src/scenario.rs"]
+mod firmware_scenario;
+
+#[cfg(test)]
+mod tests {
+    use super::firmware_scenario::{FROZEN_GAIN_SI, FrozenGain, TickController};
+    use super::*;
+
+    /// vd1 ticks of the firmware's run (0 .. 1.82 s at 0.5 ms).
+    const TICKS: u32 = 3640;
+
+    /// The firmware's vd1 loop (flat start, a tick every 0.5 ms, 5 RK4 steps of 0.1 ms,
+    /// `t = ts * k` with `k` converted through f32) driven by the firmware's `FrozenGain`, with
+    /// [`GainLaw`] evaluated on the same states: the ticks whose command, feedforward or
+    /// saturation differ in any bit, and the saturated ticks.
+    fn side_by_side<T: Real>() -> (u32, u32) {
+        let plant = ImmServo::new(ImmParams::<T>::default()).expect("default plant");
+        let profile = reference::vd1::<T>();
+        let k = SMatrix::<T, 1, 4>::from_fn(|_, j| T::of_f64(DEFAULT_GAIN[j]));
+        let p = plant.params();
+        let law = GainLaw { plant, k, u_min: p.u_min, u_max: p.u_max };
+        let mut frozen = FrozenGain::baseline(&plant);
+        let (ts, h) = (T::of_f64(5e-4), T::of_f64(1e-4));
+        let mut x = plant.flat_reference(&profile.sample(T::zero())).x;
+        let (mut differ, mut saturated) = (0, 0);
+        for i in 0..TICKS {
+            let t = ts * nalgebra::convert::<f32, T>(i as f32);
+            let s = profile.sample(t);
+            let r = plant.flat_reference(&s);
+            let a = frozen.update(t, &x, &s, &r);
+            let b = law.update(&x, &s);
+            let same = a.u.as_f64().to_bits() == b.u.as_f64().to_bits()
+                && a.saturated == (b.status & 3 != 0)
+                && b.u_ff.as_f64().to_bits() == r.u.as_f64().to_bits();
+            differ += u32::from(!same);
+            saturated += u32::from(a.saturated);
+            let u = Vector1::new(a.u);
+            for _ in 0..5 {
+                x = rk4_step(&plant, &x, &u, h);
+            }
+        }
+        (differ, saturated)
+    }
+
+    #[test]
+    fn gain_law_is_the_firmware_frozen_gain() {
+        assert_eq!(DEFAULT_GAIN, FROZEN_GAIN_SI);
+        for (differ, saturated) in [side_by_side::<f32>(), side_by_side::<f64>()] {
+            assert_eq!(differ, 0);
+            assert!(saturated > 0, "the saturation path is compared too");
+        }
     }
 }

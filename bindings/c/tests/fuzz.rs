@@ -61,6 +61,9 @@ fn nasty() -> impl Strategy<Value = imm_real> {
     ]
 }
 
+/// The last `ImmField` value.
+const LAST_FIELD: ImmField = ImmField::IMM_FIELD_GAIN;
+
 /// Ticks after a successful init with a mangled config.
 const TICKS: usize = 5;
 
@@ -72,7 +75,7 @@ fn exercise(cfg: &ImmConfig, len: usize, offset: usize, ys: &[[imm_real; 4]], ts
     // SAFETY: `mem` has `len` writable bytes, `cfg` and `bad` are valid.
     let st = unsafe { imm_init(mem, len, cfg, &mut bad) };
     let ok = st == ImmStatus::IMM_OK;
-    assert!(bad >= 0 && bad <= ImmField::IMM_FIELD_BLEND as i32, "{bad}");
+    assert!(bad >= 0 && bad <= LAST_FIELD as i32, "{bad}");
     assert_eq!(
         bad != 0,
         matches!(st, ImmStatus::IMM_INVALID_FIELD | ImmStatus::IMM_DESIGN_FAILED),
@@ -128,7 +131,7 @@ proptest! {
     #[test]
     fn nasty_fields(
         fields in proptest::collection::vec((field_index(), nasty()), 1..4),
-        design in 0u32..5,
+        design in 0u32..6,
         reference in 0u32..4,
         ys in proptest::collection::vec(proptest::array::uniform4(nasty()), TICKS),
         ts in proptest::collection::vec(prop_oneof![Just(imm_real::NAN), 0.0 as imm_real..2.0], TICKS),
@@ -218,7 +221,21 @@ fn invalid_fields_are_named() {
     let mut a = Buf::new(0);
     let mem = a.at(0);
     type Edit = fn(&mut ImmConfig);
-    let cases: [(Edit, ImmField); 6] = [
+    let cases: [(Edit, ImmField); 8] = [
+        (
+            |c| {
+                c.design = IMM_DESIGN_GAIN;
+                c.gain[2] = imm_real::INFINITY
+            },
+            ImmField::IMM_FIELD_GAIN,
+        ),
+        (
+            |c| {
+                c.design = IMM_DESIGN_GAIN;
+                c.sensor_mask = IMM_SENSOR_ALL & !IMM_SENSOR_SPEED
+            },
+            ImmField::IMM_FIELD_SENSOR_MASK,
+        ),
         (|c| c.plant.mt = imm_real::NAN, ImmField::IMM_FIELD_MT),
         (|c| c.ts = 0.0, ImmField::IMM_FIELD_TS),
         (|c| c.u_max = -1.0, ImmField::IMM_FIELD_U_MAX),

@@ -3,7 +3,14 @@
 //! cargo built next to this test, run, and its velocity RMSE compared with
 //! `imm_sim::closed_loop::simulate` of the same scenario (the loop of
 //! `crates/imm-sim/src/closed_loop.rs`: start on the flat reference, a tick every 0.5 ms
-//! sampling the error before the update, 5 RK4 steps of 0.1 ms).
+//! sampling the error before the update, 5 RK4 steps of 0.1 ms); the fixed-gain design
+//! against the Rust firmware's frozen-gain law on its own vd1 loop
+//! (`examples/firmware/src/scenario.rs`, included here).
+
+// The firmware crate lints its own file.
+#[allow(clippy::all)]
+#[path = "../../../examples/firmware/src/scenario.rs"]
+mod scenario;
 
 use imm_core::control::{Design, GainPolicy};
 use imm_core::reference::vd1;
@@ -66,7 +73,13 @@ fn compile(src: &str, name: &str) -> PathBuf {
 
 /// Runs the program with the design argument; returns (rmse_v, ticks) of its RESULT line.
 fn run(exe: &Path, design: u32) -> (f64, u64) {
-    let o = Command::new(exe).arg(design.to_string()).output().expect("run host_vd1");
+    run_args(exe, &[design.to_string()])
+}
+
+/// Runs the program with `args` (the design and optionally the tick count).
+fn run_args(exe: &Path, args: &[String]) -> (f64, u64) {
+    let design = &args[0];
+    let o = Command::new(exe).args(args).output().expect("run host_vd1");
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "design {design}: {}\n{stdout}{}", o.status, {
         String::from_utf8_lossy(&o.stderr)
@@ -113,4 +126,44 @@ fn c_program_runs_the_robust_design() {
     let exe = compile("tests/host_vd1.c", "host_vd1_robust");
     let (rmse, ticks) = run(&exe, imm_control_c::IMM_DESIGN_ROBUST);
     assert!(rmse.is_finite() && ticks > 0, "{rmse} {ticks}");
+}
+
+/// The Rust firmware's frozen-gain run in f64: its vd1 loop (`examples/firmware/src/scenario.rs`
+/// `run`: flat start, `ticks` ticks of 0.5 ms, the error sampled before the update, 5 RK4
+/// steps of 0.1 ms) with its `FrozenGain::baseline`; the velocity RMSE.
+fn firmware_frozen_gain_rmse_v(ticks: u32) -> f64 {
+    use scenario::TickController;
+    let plant = imm_core::ImmServo::new(imm_core::ImmParams::<f64>::default()).expect("plant");
+    let profile = vd1::<f64>();
+    let mut law = scenario::FrozenGain::baseline(&plant);
+    let mut x = plant.flat_reference(&profile.sample(0.0)).x;
+    let mut sq = 0.0;
+    for k in 0..ticks {
+        let t = 5e-4 * f64::from(k as f32);
+        let s = profile.sample(t);
+        let r = plant.flat_reference(&s);
+        let o = law.update(t, &x, &s, &r);
+        sq += (x[3] - r.x[3]) * (x[3] - r.x[3]);
+        let u = nalgebra::Vector1::new(o.u);
+        for _ in 0..5 {
+            x = imm_core::rk4_step(&plant, &x, &u, 1e-4);
+        }
+    }
+    (sq / f64::from(ticks)).sqrt()
+}
+
+/// `IMM_DESIGN_GAIN` with the default gain (`imm_config_default`: the firmware's
+/// `FROZEN_GAIN_SI`) over the firmware's 3640 ticks equals the Rust firmware's frozen-gain
+/// run in f64 (the same law, plant, RK4 with h = ts / 5 = 1e-4 s exactly in f64, sampling).
+#[test]
+fn c_program_gain_design_matches_the_firmware_frozen_gain() {
+    let exe = compile("tests/host_vd1.c", "host_vd1_gain");
+    let ticks = 3640;
+    let args = [imm_control_c::IMM_DESIGN_GAIN.to_string(), ticks.to_string()];
+    let (c_rmse, c_ticks) = run_args(&exe, &args);
+    let fw = firmware_frozen_gain_rmse_v(ticks);
+    println!("gain design: C rmse_v {c_rmse:e}, firmware frozen_gain (f64) {fw:e}");
+    assert_eq!(c_ticks, u64::from(ticks));
+    let rel = (c_rmse - fw).abs() / fw;
+    assert!(rel <= RMSE_REL_TOL, "C {c_rmse:e} vs firmware {fw:e}");
 }

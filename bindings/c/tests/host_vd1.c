@@ -3,7 +3,8 @@
  * tick (imm_plant_step), starting on the flat reference at t = 0. Prints the velocity RMSE
  * (m/s, sampled at every tick before the update, as imm-sim's metrics) and the tick count.
  * Compiled and run by tests/host_c.rs; the minimal example of bindings/c/README.md.
- * Argument (optional): the design, 0..3 (IMM_DESIGN_*). */
+ * Arguments (optional): the design, 0..4 (IMM_DESIGN_*; IMM_DESIGN_GAIN with the default gain of
+ * imm_config_default), and the number of ticks (default: the ticks covering the profile). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -34,7 +35,9 @@ int main(int argc, char **argv) {
     const uint32_t substeps = 5;
     const imm_real h = cfg.ts / (imm_real)substeps;
     /* ticks at t = k ts covering [0, duration) */
-    const unsigned long ticks = (unsigned long)ceil(duration / cfg.ts - 1e-9);
+    unsigned long ticks = (unsigned long)ceil(duration / cfg.ts - 1e-9);
+    if (argc > 2) ticks = strtoul(argv[2], NULL, 10);
+    if (ticks == 0) return 17;
     double sq = 0.0;
     unsigned long saturated = 0;
     for (unsigned long k = 0; k < ticks; k++) {
