@@ -43,6 +43,23 @@
 #define IMM_DESIGN_GAIN 4
 
 /*
+ Horizon of the robust design's plan \[ticks\] (`ImmRobustDesign::k`, `inv_quu`).
+ */
+#define IMM_ROBUST_HORIZON 20
+
+/*
+ `ImmRobustDesign::engagement`: the plan is solved when the LQR move would be clipped
+ (`imm_core::control::Engagement::WhenClipped`, the default).
+ */
+#define IMM_ENGAGEMENT_WHEN_CLIPPED 0
+
+/*
+ `ImmRobustDesign::engagement`: the plan is solved whenever it violates a bound on the
+ horizon (`Engagement::WhenPredicted`).
+ */
+#define IMM_ENGAGEMENT_WHEN_PREDICTED 1
+
+/*
  Reference `ImmConfig::reference`: profile vd1 (docs/model.md section 8).
  */
 #define IMM_REFERENCE_VD1 0
@@ -270,6 +287,123 @@ typedef enum ImmField {
    `gain` (not finite).
    */
   IMM_FIELD_GAIN,
+  /*
+   `ImmRobustDesign::ts` (not finite and > 0, or not equal to `ImmConfig::ts`).
+   */
+  IMM_FIELD_ROBUST_TS,
+  /*
+   `ImmRobustDesign::sensor_mask` (not equal to `ImmConfig::sensor_mask`).
+   */
+  IMM_FIELD_ROBUST_SENSOR_MASK,
+  /*
+   `ImmRobustDesign::has_p_max` (not 0 or 1, or not whether `ImmConfig::p_max` is finite).
+   */
+  IMM_FIELD_ROBUST_HAS_P_MAX,
+  /*
+   `ImmRobustDesign::feedforward` (not 0 or 1).
+   */
+  IMM_FIELD_ROBUST_FEEDFORWARD,
+  /*
+   `ImmRobustDesign::scale` (not finite and > 0).
+   */
+  IMM_FIELD_ROBUST_SCALE,
+  /*
+   `ImmRobustDesign::rho_u` (not finite and > 0).
+   */
+  IMM_FIELD_ROBUST_RHO_U,
+  /*
+   `ImmRobustDesign::rho_p` (not finite and > 0).
+   */
+  IMM_FIELD_ROBUST_RHO_P,
+  /*
+   `ImmRobustDesign::lambda` (not finite and > 0).
+   */
+  IMM_FIELD_ROBUST_LAMBDA,
+  /*
+   `ImmRobustDesign::max_iterations` (0).
+   */
+  IMM_FIELD_ROBUST_MAX_ITERATIONS,
+  /*
+   `ImmRobustDesign::eps_primal` (not finite and > 0).
+   */
+  IMM_FIELD_ROBUST_EPS_PRIMAL,
+  /*
+   `ImmRobustDesign::eps_dual` (not finite and > 0).
+   */
+  IMM_FIELD_ROBUST_EPS_DUAL,
+  /*
+   `ImmRobustDesign::engagement` (not an `IMM_ENGAGEMENT_*`).
+   */
+  IMM_FIELD_ROBUST_ENGAGEMENT,
+  /*
+   `ImmRobustDesign::equilibrium_start` (not 0 or 1).
+   */
+  IMM_FIELD_ROBUST_EQUILIBRIUM_START,
+  /*
+   `ImmRobustDesign::load_bandwidth` (not finite and >= 0).
+   */
+  IMM_FIELD_ROBUST_LOAD_BANDWIDTH,
+  /*
+   `ImmRobustDesign::meas_std` (not finite and > 0 for a measured state).
+   */
+  IMM_FIELD_ROBUST_MEAS_STD,
+  /*
+   `ImmRobustDesign::process_std` (not finite and >= 0).
+   */
+  IMM_FIELD_ROBUST_PROCESS_STD,
+  /*
+   `ImmRobustDesign::load_rate_std` (not finite and > 0).
+   */
+  IMM_FIELD_ROBUST_LOAD_RATE_STD,
+  /*
+   `ImmRobustDesign::load_scale` (not finite and > 0).
+   */
+  IMM_FIELD_ROBUST_LOAD_SCALE,
+  /*
+   `ImmRobustDesign::has_mass` (not 0 or 1).
+   */
+  IMM_FIELD_ROBUST_HAS_MASS,
+  /*
+   `ImmRobustDesign::mass_prior_std` (not finite and > 0).
+   */
+  IMM_FIELD_ROBUST_MASS_PRIOR_STD,
+  /*
+   `ImmRobustDesign::mass_rate_std` (not finite and >= 0).
+   */
+  IMM_FIELD_ROBUST_MASS_RATE_STD,
+  /*
+   `ImmRobustDesign::mass_min_ratio` / `mass_max_ratio` (not finite with
+   `0 < min < max`).
+   */
+  IMM_FIELD_ROBUST_MASS_RATIO,
+  /*
+   `ImmRobustDesign::phi` (not finite).
+   */
+  IMM_FIELD_ROBUST_PHI,
+  /*
+   `ImmRobustDesign::gamma` (not finite).
+   */
+  IMM_FIELD_ROBUST_GAMMA,
+  /*
+   `ImmRobustDesign::k_inf` (not finite).
+   */
+  IMM_FIELD_ROBUST_K_INF,
+  /*
+   `ImmRobustDesign::k` (not finite).
+   */
+  IMM_FIELD_ROBUST_K,
+  /*
+   `ImmRobustDesign::inv_quu` (not finite).
+   */
+  IMM_FIELD_ROBUST_INV_QUU,
+  /*
+   `ImmRobustDesign::kalman` (not finite, or rejected by the filter).
+   */
+  IMM_FIELD_ROBUST_KALMAN,
+  /*
+   `ImmRobustDesign::transition` (not finite with the mass estimate).
+   */
+  IMM_FIELD_ROBUST_TRANSITION,
 } ImmField;
 
 #if defined(IMM_TARGET_NONE)
@@ -421,6 +555,143 @@ typedef struct ImmConfig {
 } ImmConfig;
 
 /*
+ The robust design (`IMM_DESIGN_ROBUST`, `ConstrainedTracker20`) as constants designed
+ offline (`imm-sim design MACHINE --emit c` writes `IMM_ROBUST_DESIGN`), for
+ [`imm_init_robust_stored`]: the ADMM cache, the Kalman gain, the mass estimate's transition
+ and the design's solver and filter settings; nothing is solved on the target. Everything
+ else comes from the `ImmConfig` (plant, drive limits, pressure limit, reference), which must
+ be the configuration the constants were designed for: the constants cannot be checked
+ against the plant, only `ts`, the sensors and whether there is a pressure limit are.
+ Scaled units: a scaled state is the state divided by `scale`; matrices are row-major. Every
+ bit pattern is a valid `ImmRobustDesign` (floats and `uint32_t`); every field is validated.
+ */
+typedef struct ImmRobustDesign {
+  /*
+   Control period the constants were designed for \[s\] (equal to `ImmConfig::ts`).
+   */
+  imm_real ts;
+  /*
+   Sensors of the Kalman gain (`IMM_SENSOR_*` bits, equal to `ImmConfig::sensor_mask`).
+   */
+  uint32_t sensor_mask;
+  /*
+   1: designed with a pressure limit (`ImmConfig::p_max` finite; the cache includes
+   `rho_p`), 0: without (`p_max = INFINITY`).
+   */
+  uint32_t has_p_max;
+  /*
+   1: `u = sat(u_d - K e)` (the default), 0: the paper's pure `u = sat(-K e)`.
+   */
+  uint32_t feedforward;
+  /*
+   State scaling T (rad/s, Pa, m, m/s per scaled unit; > 0).
+   */
+  imm_real scale[4];
+  /*
+   ADMM penalty of the input split \[cost units per V^2\] (> 0).
+   */
+  imm_real rho_u;
+  /*
+   ADMM penalty of the pressure split \[cost units per scaled pressure^2\] (> 0).
+   */
+  imm_real rho_p;
+  /*
+   Exact-penalty weight of the pressure excess \[cost units per scaled pressure\] (> 0).
+   */
+  imm_real lambda;
+  /*
+   ADMM iterations per tick at most (>= 1).
+   */
+  uint32_t max_iterations;
+  /*
+   ADMM primal tolerance \[V; scaled pressure\] (> 0).
+   */
+  imm_real eps_primal;
+  /*
+   ADMM dual tolerance \[cost units\] (> 0).
+   */
+  imm_real eps_dual;
+  /*
+   `IMM_ENGAGEMENT_*`.
+   */
+  uint32_t engagement;
+  /*
+   1: the load estimate starts from the static force balance (needs the pressure sensor).
+   */
+  uint32_t equilibrium_start;
+  /*
+   Bandwidth of the load estimate's reference filter \[rad/s\] (>= 0; 0: unfiltered).
+   */
+  imm_real load_bandwidth;
+  /*
+   Sensor noise std (rad/s, Pa, m, m/s; > 0 where measured).
+   */
+  imm_real meas_std[4];
+  /*
+   Process noise intensity on dx1..dx4 (per sqrt(s); >= 0).
+   */
+  imm_real process_std[4];
+  /*
+   Load random-walk intensity \[N/sqrt(s)\] (> 0).
+   */
+  imm_real load_rate_std;
+  /*
+   Scale of the load state in the filter \[N\] (> 0).
+   */
+  imm_real load_scale;
+  /*
+   1: the moving mass is estimated on line (needs `transition`), 0: the model's mass.
+   */
+  uint32_t has_mass;
+  /*
+   Prior std of the mass error \[kg\] (> 0; with `has_mass`).
+   */
+  imm_real mass_prior_std;
+  /*
+   Random-walk intensity of the mass error \[kg/sqrt(s)\] (>= 0; with `has_mass`).
+   */
+  imm_real mass_rate_std;
+  /*
+   Lower bound of the mass estimate, a multiple of `plant.mt` (> 0; with `has_mass`).
+   */
+  imm_real mass_min_ratio;
+  /*
+   Upper bound of the mass estimate, a multiple of `plant.mt` (> `mass_min_ratio`).
+   */
+  imm_real mass_max_ratio;
+  /*
+   ZOH transition of the scaled model.
+   */
+  imm_real phi[4][4];
+  /*
+   ZOH input column of the scaled model \[scaled units per V\].
+   */
+  imm_real gamma[4];
+  /*
+   Stationary LQR gain \[V per scaled unit\].
+   */
+  imm_real k_inf[4];
+  /*
+   Time-varying ADMM gains `K_j`, `j = 0..IMM_ROBUST_HORIZON-1` \[V per scaled unit\].
+   */
+  imm_real k[20][4];
+  /*
+   `1 / Quu_j` \[1 / (cost units per V^2)\].
+   */
+  imm_real inv_quu[20];
+  /*
+   Kalman gain of the load observer, 5 x 4 (rows x1..x4 and the load \[N\]; columns the
+   sensors; physical units per physical unit).
+   */
+  imm_real kalman[5][4];
+  /*
+   The mass estimate's scaled ZOH transition of the load-augmented model, 5 x 5 (used with
+   `has_mass`; otherwise ignored).
+   */
+  imm_real transition[5][5];
+} ImmRobustDesign;
+
+/*
  What one `imm_tick` returns.
  */
 typedef struct ImmOutput {
@@ -498,6 +769,23 @@ enum ImmStatus imm_config_default(struct ImmConfig *cfg);
  `IMM_NOT_INITIALIZED`).
  */
 enum ImmStatus imm_init(void *mem, uintptr_t len, const struct ImmConfig *cfg, int32_t *bad_field);
+
+/*
+ Validates `*cfg` and the stored robust design `*design` (see [`ImmRobustDesign`]) and
+ places the robust controller (`IMM_DESIGN_ROBUST`, `ConstrainedTracker20`) built from the
+ constants in `mem`: nothing is solved (no Riccati equation, no DARE), so this is the path for
+ firmware that ships a design exported by `imm-sim design MACHINE --emit c`
+ (`IMM_ROBUST_DESIGN`). `cfg->design` must be `IMM_DESIGN_ROBUST`. `bad_field`, the status
+ and `mem` as for `imm_init`; a bad constant is named by an `IMM_FIELD_ROBUST_*`.
+
+ # Safety
+ As `imm_init`; `design` is null or points to one readable `ImmRobustDesign`.
+ */
+enum ImmStatus imm_init_robust_stored(void *mem,
+                                      uintptr_t len,
+                                      const struct ImmConfig *cfg,
+                                      const struct ImmRobustDesign *design,
+                                      int32_t *bad_field);
 
 /*
  One control tick at time `t` \[s\] (finite) with the measurement `y` (x1..x4: rad/s, Pa,

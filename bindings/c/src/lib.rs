@@ -25,10 +25,10 @@
 use core::ffi::{c_char, c_void};
 use core::mem::{align_of, size_of};
 use imm_core::control::{
-    ConstrainedDesign, ConstrainedTracker20, Design, DesignError, Fallback, GainPolicy, GainSource,
-    RobustTracker, Saturation, Solve,
+    ConstrainedCache, ConstrainedDesign, ConstrainedTracker20, DEFAULT_HORIZON, Design,
+    DesignError, Engagement, Fallback, GainPolicy, GainSource, RobustTracker, Saturation, Solve,
 };
-use imm_core::estimate::KalmanDesign;
+use imm_core::estimate::{KalmanDesign, MassDesign};
 use imm_core::plant::{ImmParams, ImmServo, ParameterError};
 use imm_core::reference::{self, MAX_STAGES, ProfileError, Stage, VelocityProfile};
 use imm_core::{Real, rk4_step};
@@ -58,6 +58,17 @@ pub const IMM_DESIGN_ROBUST: u32 = 3;
 /// flat feedforward `u_d`, reference state `x_d` of the nominal plant (docs/model.md section
 /// 4); nothing is designed or solved. All four states measured.
 pub const IMM_DESIGN_GAIN: u32 = 4;
+
+/// Horizon of the robust design's plan \[ticks\] (`ImmRobustDesign::k`, `inv_quu`).
+pub const IMM_ROBUST_HORIZON: u32 = 20;
+const _: () = assert!(IMM_ROBUST_HORIZON as usize == DEFAULT_HORIZON);
+
+/// `ImmRobustDesign::engagement`: the plan is solved when the LQR move would be clipped
+/// (`imm_core::control::Engagement::WhenClipped`, the default).
+pub const IMM_ENGAGEMENT_WHEN_CLIPPED: u32 = 0;
+/// `ImmRobustDesign::engagement`: the plan is solved whenever it violates a bound on the
+/// horizon (`Engagement::WhenPredicted`).
+pub const IMM_ENGAGEMENT_WHEN_PREDICTED: u32 = 1;
 
 /// Reference `ImmConfig::reference`: profile vd1 (docs/model.md section 8).
 pub const IMM_REFERENCE_VD1: u32 = 0;
@@ -175,6 +186,65 @@ pub enum ImmField {
     IMM_FIELD_BLEND,
     /// `gain` (not finite).
     IMM_FIELD_GAIN,
+    /// `ImmRobustDesign::ts` (not finite and > 0, or not equal to `ImmConfig::ts`).
+    IMM_FIELD_ROBUST_TS,
+    /// `ImmRobustDesign::sensor_mask` (not equal to `ImmConfig::sensor_mask`).
+    IMM_FIELD_ROBUST_SENSOR_MASK,
+    /// `ImmRobustDesign::has_p_max` (not 0 or 1, or not whether `ImmConfig::p_max` is finite).
+    IMM_FIELD_ROBUST_HAS_P_MAX,
+    /// `ImmRobustDesign::feedforward` (not 0 or 1).
+    IMM_FIELD_ROBUST_FEEDFORWARD,
+    /// `ImmRobustDesign::scale` (not finite and > 0).
+    IMM_FIELD_ROBUST_SCALE,
+    /// `ImmRobustDesign::rho_u` (not finite and > 0).
+    IMM_FIELD_ROBUST_RHO_U,
+    /// `ImmRobustDesign::rho_p` (not finite and > 0).
+    IMM_FIELD_ROBUST_RHO_P,
+    /// `ImmRobustDesign::lambda` (not finite and > 0).
+    IMM_FIELD_ROBUST_LAMBDA,
+    /// `ImmRobustDesign::max_iterations` (0).
+    IMM_FIELD_ROBUST_MAX_ITERATIONS,
+    /// `ImmRobustDesign::eps_primal` (not finite and > 0).
+    IMM_FIELD_ROBUST_EPS_PRIMAL,
+    /// `ImmRobustDesign::eps_dual` (not finite and > 0).
+    IMM_FIELD_ROBUST_EPS_DUAL,
+    /// `ImmRobustDesign::engagement` (not an `IMM_ENGAGEMENT_*`).
+    IMM_FIELD_ROBUST_ENGAGEMENT,
+    /// `ImmRobustDesign::equilibrium_start` (not 0 or 1).
+    IMM_FIELD_ROBUST_EQUILIBRIUM_START,
+    /// `ImmRobustDesign::load_bandwidth` (not finite and >= 0).
+    IMM_FIELD_ROBUST_LOAD_BANDWIDTH,
+    /// `ImmRobustDesign::meas_std` (not finite and > 0 for a measured state).
+    IMM_FIELD_ROBUST_MEAS_STD,
+    /// `ImmRobustDesign::process_std` (not finite and >= 0).
+    IMM_FIELD_ROBUST_PROCESS_STD,
+    /// `ImmRobustDesign::load_rate_std` (not finite and > 0).
+    IMM_FIELD_ROBUST_LOAD_RATE_STD,
+    /// `ImmRobustDesign::load_scale` (not finite and > 0).
+    IMM_FIELD_ROBUST_LOAD_SCALE,
+    /// `ImmRobustDesign::has_mass` (not 0 or 1).
+    IMM_FIELD_ROBUST_HAS_MASS,
+    /// `ImmRobustDesign::mass_prior_std` (not finite and > 0).
+    IMM_FIELD_ROBUST_MASS_PRIOR_STD,
+    /// `ImmRobustDesign::mass_rate_std` (not finite and >= 0).
+    IMM_FIELD_ROBUST_MASS_RATE_STD,
+    /// `ImmRobustDesign::mass_min_ratio` / `mass_max_ratio` (not finite with
+    /// `0 < min < max`).
+    IMM_FIELD_ROBUST_MASS_RATIO,
+    /// `ImmRobustDesign::phi` (not finite).
+    IMM_FIELD_ROBUST_PHI,
+    /// `ImmRobustDesign::gamma` (not finite).
+    IMM_FIELD_ROBUST_GAMMA,
+    /// `ImmRobustDesign::k_inf` (not finite).
+    IMM_FIELD_ROBUST_K_INF,
+    /// `ImmRobustDesign::k` (not finite).
+    IMM_FIELD_ROBUST_K,
+    /// `ImmRobustDesign::inv_quu` (not finite).
+    IMM_FIELD_ROBUST_INV_QUU,
+    /// `ImmRobustDesign::kalman` (not finite, or rejected by the filter).
+    IMM_FIELD_ROBUST_KALMAN,
+    /// `ImmRobustDesign::transition` (not finite with the mass estimate).
+    IMM_FIELD_ROBUST_TRANSITION,
 }
 
 /// The plant parameters (`imm_core::plant::ImmParams` without the command limits, which are
@@ -253,6 +323,83 @@ pub struct ImmConfig {
     /// Feedback gain K of `IMM_DESIGN_GAIN` \[V/(rad/s), V/Pa, V/m, V/(m/s)\] (finite);
     /// unused otherwise.
     pub gain: [imm_real; 4],
+}
+
+/// The robust design (`IMM_DESIGN_ROBUST`, `ConstrainedTracker20`) as constants designed
+/// offline (`imm-sim design MACHINE --emit c` writes `IMM_ROBUST_DESIGN`), for
+/// [`imm_init_robust_stored`]: the ADMM cache, the Kalman gain, the mass estimate's transition
+/// and the design's solver and filter settings; nothing is solved on the target. Everything
+/// else comes from the `ImmConfig` (plant, drive limits, pressure limit, reference), which must
+/// be the configuration the constants were designed for: the constants cannot be checked
+/// against the plant, only `ts`, the sensors and whether there is a pressure limit are.
+/// Scaled units: a scaled state is the state divided by `scale`; matrices are row-major. Every
+/// bit pattern is a valid `ImmRobustDesign` (floats and `uint32_t`); every field is validated.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImmRobustDesign {
+    /// Control period the constants were designed for \[s\] (equal to `ImmConfig::ts`).
+    pub ts: imm_real,
+    /// Sensors of the Kalman gain (`IMM_SENSOR_*` bits, equal to `ImmConfig::sensor_mask`).
+    pub sensor_mask: u32,
+    /// 1: designed with a pressure limit (`ImmConfig::p_max` finite; the cache includes
+    /// `rho_p`), 0: without (`p_max = INFINITY`).
+    pub has_p_max: u32,
+    /// 1: `u = sat(u_d - K e)` (the default), 0: the paper's pure `u = sat(-K e)`.
+    pub feedforward: u32,
+    /// State scaling T (rad/s, Pa, m, m/s per scaled unit; > 0).
+    pub scale: [imm_real; 4],
+    /// ADMM penalty of the input split \[cost units per V^2\] (> 0).
+    pub rho_u: imm_real,
+    /// ADMM penalty of the pressure split \[cost units per scaled pressure^2\] (> 0).
+    pub rho_p: imm_real,
+    /// Exact-penalty weight of the pressure excess \[cost units per scaled pressure\] (> 0).
+    pub lambda: imm_real,
+    /// ADMM iterations per tick at most (>= 1).
+    pub max_iterations: u32,
+    /// ADMM primal tolerance \[V; scaled pressure\] (> 0).
+    pub eps_primal: imm_real,
+    /// ADMM dual tolerance \[cost units\] (> 0).
+    pub eps_dual: imm_real,
+    /// `IMM_ENGAGEMENT_*`.
+    pub engagement: u32,
+    /// 1: the load estimate starts from the static force balance (needs the pressure sensor).
+    pub equilibrium_start: u32,
+    /// Bandwidth of the load estimate's reference filter \[rad/s\] (>= 0; 0: unfiltered).
+    pub load_bandwidth: imm_real,
+    /// Sensor noise std (rad/s, Pa, m, m/s; > 0 where measured).
+    pub meas_std: [imm_real; 4],
+    /// Process noise intensity on dx1..dx4 (per sqrt(s); >= 0).
+    pub process_std: [imm_real; 4],
+    /// Load random-walk intensity \[N/sqrt(s)\] (> 0).
+    pub load_rate_std: imm_real,
+    /// Scale of the load state in the filter \[N\] (> 0).
+    pub load_scale: imm_real,
+    /// 1: the moving mass is estimated on line (needs `transition`), 0: the model's mass.
+    pub has_mass: u32,
+    /// Prior std of the mass error \[kg\] (> 0; with `has_mass`).
+    pub mass_prior_std: imm_real,
+    /// Random-walk intensity of the mass error \[kg/sqrt(s)\] (>= 0; with `has_mass`).
+    pub mass_rate_std: imm_real,
+    /// Lower bound of the mass estimate, a multiple of `plant.mt` (> 0; with `has_mass`).
+    pub mass_min_ratio: imm_real,
+    /// Upper bound of the mass estimate, a multiple of `plant.mt` (> `mass_min_ratio`).
+    pub mass_max_ratio: imm_real,
+    /// ZOH transition of the scaled model.
+    pub phi: [[imm_real; 4]; 4],
+    /// ZOH input column of the scaled model \[scaled units per V\].
+    pub gamma: [imm_real; 4],
+    /// Stationary LQR gain \[V per scaled unit\].
+    pub k_inf: [imm_real; 4],
+    /// Time-varying ADMM gains `K_j`, `j = 0..IMM_ROBUST_HORIZON-1` \[V per scaled unit\].
+    pub k: [[imm_real; 4]; 20],
+    /// `1 / Quu_j` \[1 / (cost units per V^2)\].
+    pub inv_quu: [imm_real; 20],
+    /// Kalman gain of the load observer, 5 x 4 (rows x1..x4 and the load \[N\]; columns the
+    /// sensors; physical units per physical unit).
+    pub kalman: [[imm_real; 4]; 5],
+    /// The mass estimate's scaled ZOH transition of the load-augmented model, 5 x 5 (used with
+    /// `has_mass`; otherwise ignored).
+    pub transition: [[imm_real; 5]; 5],
 }
 
 /// What one `imm_tick` returns.
@@ -530,7 +677,133 @@ fn design_error(e: DesignError) -> Bad {
     }
 }
 
-fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
+/// The checks of [`imm_init_robust_stored`] on `d` for `cfg` (see [`ImmRobustDesign`]).
+fn check_robust_design(cfg: &ImmConfig, d: &ImmRobustDesign) -> Result<(), Bad> {
+    use ImmField::*;
+    let fin = |v: &[imm_real]| v.iter().all(|x| x.is_finite());
+    let pos = |v: imm_real| v.is_finite() && v > 0.0;
+    let nonneg = |v: imm_real| v.is_finite() && v >= 0.0;
+    let flag = |v: u32| v <= 1;
+    let m = cfg.sensor_mask;
+    let sensors = [m & 1 != 0, m & 2 != 0, m & 4 != 0, m & 8 != 0];
+    let meas_ok = (0..4).all(|i| !sensors[i] || pos(d.meas_std[i]));
+    let mass_ok = |ok: bool| d.has_mass == 0 || ok;
+    let ratio = d.mass_min_ratio > 0.0 && d.mass_min_ratio < d.mass_max_ratio;
+    let checks = [
+        (pos(d.ts) && d.ts == cfg.ts, IMM_FIELD_ROBUST_TS),
+        (d.sensor_mask == cfg.sensor_mask, IMM_FIELD_ROBUST_SENSOR_MASK),
+        (
+            flag(d.has_p_max) && (d.has_p_max == 1) == cfg.p_max.is_finite(),
+            IMM_FIELD_ROBUST_HAS_P_MAX,
+        ),
+        (flag(d.feedforward), IMM_FIELD_ROBUST_FEEDFORWARD),
+        (d.scale.iter().all(|&v| pos(v)), IMM_FIELD_ROBUST_SCALE),
+        (pos(d.rho_u), IMM_FIELD_ROBUST_RHO_U),
+        (pos(d.rho_p), IMM_FIELD_ROBUST_RHO_P),
+        (pos(d.lambda), IMM_FIELD_ROBUST_LAMBDA),
+        (d.max_iterations >= 1, IMM_FIELD_ROBUST_MAX_ITERATIONS),
+        (pos(d.eps_primal), IMM_FIELD_ROBUST_EPS_PRIMAL),
+        (pos(d.eps_dual), IMM_FIELD_ROBUST_EPS_DUAL),
+        (d.engagement <= IMM_ENGAGEMENT_WHEN_PREDICTED, IMM_FIELD_ROBUST_ENGAGEMENT),
+        (flag(d.equilibrium_start), IMM_FIELD_ROBUST_EQUILIBRIUM_START),
+        (nonneg(d.load_bandwidth), IMM_FIELD_ROBUST_LOAD_BANDWIDTH),
+        (meas_ok, IMM_FIELD_ROBUST_MEAS_STD),
+        (d.process_std.iter().all(|&v| nonneg(v)), IMM_FIELD_ROBUST_PROCESS_STD),
+        (pos(d.load_rate_std), IMM_FIELD_ROBUST_LOAD_RATE_STD),
+        (pos(d.load_scale), IMM_FIELD_ROBUST_LOAD_SCALE),
+        (flag(d.has_mass), IMM_FIELD_ROBUST_HAS_MASS),
+        (mass_ok(pos(d.mass_prior_std)), IMM_FIELD_ROBUST_MASS_PRIOR_STD),
+        (mass_ok(nonneg(d.mass_rate_std)), IMM_FIELD_ROBUST_MASS_RATE_STD),
+        (mass_ok(fin(&[d.mass_min_ratio, d.mass_max_ratio]) && ratio), IMM_FIELD_ROBUST_MASS_RATIO),
+        (fin(d.phi.as_flattened()), IMM_FIELD_ROBUST_PHI),
+        (fin(&d.gamma), IMM_FIELD_ROBUST_GAMMA),
+        (fin(&d.k_inf), IMM_FIELD_ROBUST_K_INF),
+        (fin(d.k.as_flattened()), IMM_FIELD_ROBUST_K),
+        (fin(&d.inv_quu), IMM_FIELD_ROBUST_INV_QUU),
+        (fin(d.kalman.as_flattened()), IMM_FIELD_ROBUST_KALMAN),
+        (mass_ok(fin(d.transition.as_flattened())), IMM_FIELD_ROBUST_TRANSITION),
+    ];
+    match checks.iter().find(|(ok, _)| !ok) {
+        Some(&(_, f)) => Err(invalid(f)),
+        None => Ok(()),
+    }
+}
+
+/// The constrained tracker's design from `cfg` and the stored `d` (checked): the defaults of
+/// `ConstrainedDesign::with_period(cfg.ts)` for what the target does not use (the weights,
+/// which enter only through the cache and the penalties), everything else from `d` and `cfg`.
+fn robust_design_of(cfg: &ImmConfig, d: &ImmRobustDesign) -> ConstrainedDesign<imm_real> {
+    let m = cfg.sensor_mask;
+    let sensors = [m & 1 != 0, m & 2 != 0, m & 4 != 0, m & 8 != 0];
+    let mut c = ConstrainedDesign::<imm_real>::with_period(cfg.ts);
+    let e = &mut c.estimating;
+    e.base.u_min = cfg.u_min;
+    e.base.u_max = cfg.u_max;
+    e.base.scale = SVector::from(d.scale);
+    e.base.feedforward = d.feedforward == 1;
+    e.load_bandwidth = d.load_bandwidth;
+    e.estimator = KalmanDesign {
+        sensors,
+        meas_std: SVector::from(d.meas_std),
+        process_std: SVector::from(d.process_std),
+        load_rate_std: d.load_rate_std,
+        load_scale: d.load_scale,
+    };
+    c.p_max = cfg.p_max;
+    c.rho_u = d.rho_u;
+    c.rho_p = d.rho_p;
+    c.lambda = d.lambda;
+    c.max_iterations = d.max_iterations;
+    c.eps_primal = d.eps_primal;
+    c.eps_dual = d.eps_dual;
+    c.engagement = if d.engagement == IMM_ENGAGEMENT_WHEN_PREDICTED {
+        Engagement::WhenPredicted
+    } else {
+        Engagement::WhenClipped
+    };
+    c.equilibrium_start = d.equilibrium_start == 1;
+    c.mass = (d.has_mass == 1).then_some(MassDesign {
+        prior_std: d.mass_prior_std,
+        rate_std: d.mass_rate_std,
+        min_ratio: d.mass_min_ratio,
+        max_ratio: d.mass_max_ratio,
+    });
+    c
+}
+
+/// The constrained tracker from the stored `d` (see [`imm_init_robust_stored`]).
+fn robust_stored(
+    cfg: &ImmConfig,
+    plant: ImmServo<imm_real>,
+    d: &ImmRobustDesign,
+    reanchor_position: bool,
+) -> Result<ConstrainedTracker20<imm_real>, Bad> {
+    check_robust_design(cfg, d)?;
+    let mut design = robust_design_of(cfg, d);
+    design.reanchor_position = reanchor_position;
+    let row = |r: &[imm_real; 4]| SMatrix::<imm_real, 1, 4>::from_fn(|_, j| r[j]);
+    let cache = ConstrainedCache {
+        phi: SMatrix::<imm_real, 4, 4>::from_fn(|i, j| d.phi[i][j]),
+        gamma: SVector::from(d.gamma),
+        k_inf: row(&d.k_inf),
+        k: d.k.map(|r| row(&r)),
+        inv_quu: d.inv_quu,
+    };
+    let kalman = SMatrix::<imm_real, 5, 4>::from_fn(|i, j| d.kalman[i][j]);
+    let transition =
+        (d.has_mass == 1).then(|| SMatrix::<imm_real, 5, 5>::from_fn(|i, j| d.transition[i][j]));
+    ConstrainedTracker20::with_cache(plant, design, cache, kalman, transition).map_err(
+        |e| match e {
+            DesignError::Estimator(_) | DesignError::Observer(_) => {
+                invalid(ImmField::IMM_FIELD_ROBUST_KALMAN)
+            }
+            e => design_error(e),
+        },
+    )
+}
+
+/// The checks common to every design: the plant, `ts`, the sensor mask and the reference.
+fn common(cfg: &ImmConfig) -> Result<(ImmServo<imm_real>, VelocityProfile<imm_real>), Bad> {
     let plant = plant_of(cfg)?;
     if !(cfg.ts.is_finite() && cfg.ts > 0.0) {
         return Err(invalid(ImmField::IMM_FIELD_TS));
@@ -538,7 +811,26 @@ fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
     if cfg.sensor_mask & !IMM_SENSOR_ALL != 0 || cfg.sensor_mask == 0 {
         return Err(invalid(ImmField::IMM_FIELD_SENSOR_MASK));
     }
-    let profile = profile_of(cfg)?;
+    Ok((plant, profile_of(cfg)?))
+}
+
+/// The robust design's pressure limit check (`> 0`, `INFINITY`: none).
+fn check_p_max(cfg: &ImmConfig) -> Result<(), Bad> {
+    if cfg.p_max > 0.0 { Ok(()) } else { Err(invalid(ImmField::IMM_FIELD_P_MAX)) }
+}
+
+fn build_robust_stored(cfg: &ImmConfig, d: &ImmRobustDesign, at: usize) -> Result<Slot, Bad> {
+    let (plant, profile) = common(cfg)?;
+    if cfg.design != IMM_DESIGN_ROBUST {
+        return Err(invalid(ImmField::IMM_FIELD_DESIGN));
+    }
+    check_p_max(cfg)?;
+    let t = robust_stored(cfg, plant, d, true)?;
+    Ok(Slot { magic: MAGIC ^ (at as u32), kind: KIND_ROBUST, profile, body: Body { robust: t } })
+}
+
+fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
+    let (plant, profile) = common(cfg)?;
     let magic = MAGIC ^ (at as u32);
     let paper = |policy| -> Result<Slot, Bad> {
         if cfg.sensor_mask != IMM_SENSOR_ALL {
@@ -554,9 +846,7 @@ fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
         IMM_DESIGN_PAPER_WARM => paper(GainPolicy::Warm),
         IMM_DESIGN_PAPER_FROZEN => paper(GainPolicy::Frozen),
         IMM_DESIGN_ROBUST => {
-            if !(cfg.p_max > 0.0) {
-                return Err(invalid(ImmField::IMM_FIELD_P_MAX));
-            }
+            check_p_max(cfg)?;
             let m = cfg.sensor_mask;
             let sensors = [m & 1 != 0, m & 2 != 0, m & 4 != 0, m & 8 != 0];
             let mut d = ConstrainedDesign::<imm_real>::with_period(cfg.ts);
@@ -610,15 +900,62 @@ pub unsafe extern "C" fn imm_init(
     cfg: *const ImmConfig,
     bad_field: *mut i32,
 ) -> ImmStatus {
-    let (status, field) = init(mem, len, cfg);
+    let (status, field) = init(mem, len, cfg, build);
+    report(bad_field, field);
+    status
+}
+
+/// Writes `field` to `*bad_field` if the pointer is usable.
+fn report(bad_field: *mut i32, field: ImmField) {
     if check_ptr(bad_field).is_ok() {
         // SAFETY: non-null, aligned (checked), writable (the caller's promise).
         unsafe { bad_field.write(field as i32) };
     }
+}
+
+/// Reads `*p` after the pointer checks.
+///
+/// # Safety
+/// `p` is null or points to one readable `T`, for which every bit pattern is valid.
+unsafe fn read_checked<T>(p: *const T) -> Result<T, Bad> {
+    check_ptr(p).map_err(|s| (s, ImmField::IMM_FIELD_NONE))?;
+    // SAFETY: non-null and aligned (checked), readable (the caller's promise); every bit
+    // pattern is a valid T (the caller's promise: the C structs hold floats and u32 only).
+    Ok(unsafe { p.read() })
+}
+
+/// Validates `*cfg` and the stored robust design `*design` (see [`ImmRobustDesign`]) and
+/// places the robust controller (`IMM_DESIGN_ROBUST`, `ConstrainedTracker20`) built from the
+/// constants in `mem`: nothing is solved (no Riccati equation, no DARE), so this is the path for
+/// firmware that ships a design exported by `imm-sim design MACHINE --emit c`
+/// (`IMM_ROBUST_DESIGN`). `cfg->design` must be `IMM_DESIGN_ROBUST`. `bad_field`, the status
+/// and `mem` as for `imm_init`; a bad constant is named by an `IMM_FIELD_ROBUST_*`.
+///
+/// # Safety
+/// As `imm_init`; `design` is null or points to one readable `ImmRobustDesign`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn imm_init_robust_stored(
+    mem: *mut c_void,
+    len: usize,
+    cfg: *const ImmConfig,
+    design: *const ImmRobustDesign,
+    bad_field: *mut i32,
+) -> ImmStatus {
+    // SAFETY: the caller's promise on `design`; every bit pattern is a valid ImmRobustDesign.
+    let (status, field) = match unsafe { read_checked(design) } {
+        Ok(d) => init(mem, len, cfg, |c, at| build_robust_stored(c, &d, at)),
+        Err(b) => b,
+    };
+    report(bad_field, field);
     status
 }
 
-fn init(mem: *mut c_void, len: usize, cfg: *const ImmConfig) -> Bad {
+fn init(
+    mem: *mut c_void,
+    len: usize,
+    cfg: *const ImmConfig,
+    build: impl FnOnce(&ImmConfig, usize) -> Result<Slot, Bad>,
+) -> Bad {
     let none = ImmField::IMM_FIELD_NONE;
     if let Err(s) = check_ptr(cfg) {
         return (s, none);

@@ -62,7 +62,7 @@ fn nasty() -> impl Strategy<Value = imm_real> {
 }
 
 /// The last `ImmField` value.
-const LAST_FIELD: ImmField = ImmField::IMM_FIELD_GAIN;
+const LAST_FIELD: ImmField = ImmField::IMM_FIELD_ROBUST_TRANSITION;
 
 /// Ticks after a successful init with a mangled config.
 const TICKS: usize = 5;
@@ -269,4 +269,226 @@ fn memory_footprint() {
     );
     assert!(imm_controller_align() >= 16);
     assert_eq!(imm_controller_size() % imm_controller_align(), 0);
+}
+
+/// The robust design `imm_init` makes for the default configuration
+/// (`ConstrainedDesign::with_period(ts)`, the filter for all four sensors, the equilibrium
+/// start), designed here in f64 and stored as an `ImmRobustDesign`.
+fn stored_default() -> ImmRobustDesign {
+    use imm_core::control::{ConstrainedDesign, ConstrainedTracker20};
+    use imm_core::estimate::KalmanDesign;
+    let cfg = unsafe_default();
+    let plant = imm_core::ImmServo::new(imm_core::ImmParams::<f64>::default()).unwrap();
+    let mut d = ConstrainedDesign::with_period(cfg.ts);
+    d.estimating.estimator = KalmanDesign::for_sensors([true; 4]);
+    let c = ConstrainedTracker20::new(plant, d).unwrap();
+    let k = c.cache();
+    let l = c.observer().load_observer().gain();
+    let p = c.observer().transition().unwrap();
+    let e = &d.estimating;
+    let m = d.mass.unwrap();
+    ImmRobustDesign {
+        ts: cfg.ts,
+        sensor_mask: IMM_SENSOR_ALL,
+        has_p_max: 0,
+        feedforward: 1,
+        scale: e.base.scale.into(),
+        rho_u: d.rho_u,
+        rho_p: d.rho_p,
+        lambda: d.lambda,
+        max_iterations: d.max_iterations,
+        eps_primal: d.eps_primal,
+        eps_dual: d.eps_dual,
+        engagement: IMM_ENGAGEMENT_WHEN_CLIPPED,
+        equilibrium_start: 1,
+        load_bandwidth: e.load_bandwidth,
+        meas_std: e.estimator.meas_std.into(),
+        process_std: e.estimator.process_std.into(),
+        load_rate_std: e.estimator.load_rate_std,
+        load_scale: e.estimator.load_scale,
+        has_mass: 1,
+        mass_prior_std: m.prior_std,
+        mass_rate_std: m.rate_std,
+        mass_min_ratio: m.min_ratio,
+        mass_max_ratio: m.max_ratio,
+        phi: std::array::from_fn(|i| std::array::from_fn(|j| k.phi[(i, j)])),
+        gamma: k.gamma.into(),
+        k_inf: std::array::from_fn(|j| k.k_inf[j]),
+        k: k.k.map(|r| std::array::from_fn(|j| r[j])),
+        inv_quu: k.inv_quu,
+        kalman: std::array::from_fn(|i| std::array::from_fn(|j| l[(i, j)])),
+        transition: std::array::from_fn(|i| std::array::from_fn(|j| p[(i, j)])),
+    }
+}
+
+fn robust_config() -> ImmConfig {
+    ImmConfig { design: IMM_DESIGN_ROBUST, ..unsafe_default() }
+}
+
+/// `imm_init_robust_stored` with `design`; on success a few ticks within the limits.
+fn exercise_stored(cfg: &ImmConfig, design: &ImmRobustDesign, ys: &[[imm_real; 4]]) {
+    let mut buf = Buf::new(0x5A);
+    let mem = buf.at(0);
+    let mut bad = -1i32;
+    // SAFETY: `mem` has more than imm_controller_size() bytes; the other pointers are valid.
+    let st = unsafe { imm_init_robust_stored(mem, buf.bytes(), cfg, design, &mut bad) };
+    assert!(bad >= 0 && bad <= LAST_FIELD as i32, "{bad}");
+    assert_eq!(bad != 0, matches!(st, ImmStatus::IMM_INVALID_FIELD | ImmStatus::IMM_DESIGN_FAILED));
+    if st != ImmStatus::IMM_OK {
+        return;
+    }
+    for (k, y) in ys.iter().enumerate() {
+        let mut out = std::mem::MaybeUninit::<ImmOutput>::uninit();
+        // SAFETY: initialised above; valid pointers.
+        let s = unsafe { imm_tick(mem, y.as_ptr(), k as imm_real * cfg.ts, out.as_mut_ptr()) };
+        assert_eq!(s, ImmStatus::IMM_OK);
+        // SAFETY: IMM_OK means `out` was written.
+        let o = unsafe { out.assume_init() };
+        assert!(o.u >= cfg.u_min && o.u <= cfg.u_max, "u {}", o.u);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    /// Random bytes as the stored design (and as the configuration's first bytes).
+    #[test]
+    fn stored_design_random_bytes(
+        bytes in proptest::collection::vec(any::<u8>(), 0..1200),
+        valid_config in any::<bool>(),
+    ) {
+        let mut d = stored_default();
+        let n = size_of::<ImmRobustDesign>().min(bytes.len());
+        // SAFETY: every bit pattern of ImmRobustDesign is valid (floats and u32); n bytes fit.
+        unsafe { ptr::copy_nonoverlapping(bytes.as_ptr(), (&raw mut d).cast::<u8>(), n) };
+        let cfg = if valid_config { robust_config() } else { config_from_bytes(&bytes) };
+        let r = catch_unwind(|| exercise_stored(&cfg, &d, &[[0.0; 4]; TICKS]));
+        prop_assert!(r.is_ok());
+    }
+
+    /// The valid stored design with a few words replaced by NaN, inf or extreme values.
+    #[test]
+    fn stored_design_nasty_fields(
+        fields in proptest::collection::vec(
+            (0..size_of::<ImmRobustDesign>() / size_of::<imm_real>(), nasty()), 1..4),
+        ys in proptest::collection::vec(proptest::array::uniform4(nasty()), TICKS),
+    ) {
+        let mut d = stored_default();
+        let words = (&raw mut d).cast::<imm_real>();
+        for (i, v) in &fields {
+            // SAFETY: `i` indexes a whole imm_real inside the struct; any bit pattern is valid.
+            unsafe { words.add(*i).write_unaligned(*v) };
+        }
+        let cfg = robust_config();
+        let r = catch_unwind(|| exercise_stored(&cfg, &d, &ys));
+        prop_assert!(r.is_ok());
+    }
+
+    /// Null and misaligned pointers to `imm_init_robust_stored`.
+    #[test]
+    fn stored_design_null_and_misaligned(offset in 1usize..8) {
+        let cfg = robust_config();
+        let d = stored_default();
+        let mut words = vec![0u64; size_of::<ImmRobustDesign>() / 8 + 2];
+        let bytes = words.as_mut_ptr().cast::<u8>();
+        // SAFETY: the buffer has room for the struct at `offset` (< 8 bytes of slack + 8).
+        unsafe { ptr::copy_nonoverlapping((&raw const d).cast::<u8>(), bytes.add(offset), size_of::<ImmRobustDesign>()) };
+        let misaligned = bytes.wrapping_add(offset).cast::<ImmRobustDesign>();
+        let mut buf = Buf::new(0);
+        let mem = buf.at(0);
+        let size = imm_controller_size();
+        let r = catch_unwind(move || {
+            let mut bad = 0;
+            // SAFETY: null, misaligned (rejected before any read) or valid pointers.
+            unsafe {
+                assert_eq!(imm_init_robust_stored(mem, size, &cfg, ptr::null(), &mut bad), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_init_robust_stored(mem, size, &cfg, misaligned, &mut bad), ImmStatus::IMM_BAD_ALIGNMENT);
+                assert_eq!(imm_init_robust_stored(ptr::null_mut(), size, &cfg, &d, &mut bad), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_init_robust_stored(buf.at(offset), size, &cfg, &d, &mut bad), ImmStatus::IMM_BAD_ALIGNMENT);
+                assert_eq!(imm_init_robust_stored(mem, size, ptr::null(), &d, &mut bad), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_init_robust_stored(mem, size - 1, &cfg, &d, &mut bad), ImmStatus::IMM_TOO_SMALL);
+                assert_eq!(imm_init_robust_stored(mem, size, &cfg, &d, ptr::null_mut()), ImmStatus::IMM_OK);
+            }
+        });
+        prop_assert!(r.is_ok());
+    }
+}
+
+/// A bad stored constant or a stored design that does not fit the configuration is named.
+#[test]
+fn stored_design_fields_are_named() {
+    type Edit = fn(&mut ImmConfig, &mut ImmRobustDesign);
+    let cases: [(Edit, ImmField); 12] = [
+        (|_, d| d.phi[2][1] = imm_real::NAN, ImmField::IMM_FIELD_ROBUST_PHI),
+        (|_, d| d.k[19][3] = imm_real::INFINITY, ImmField::IMM_FIELD_ROBUST_K),
+        (|_, d| d.kalman[4][0] = imm_real::NAN, ImmField::IMM_FIELD_ROBUST_KALMAN),
+        (|_, d| d.transition[0][0] = imm_real::NAN, ImmField::IMM_FIELD_ROBUST_TRANSITION),
+        (|c, _| c.ts = 1e-3, ImmField::IMM_FIELD_ROBUST_TS),
+        (|c, _| c.sensor_mask = 14, ImmField::IMM_FIELD_ROBUST_SENSOR_MASK),
+        (|c, _| c.p_max = 1e7, ImmField::IMM_FIELD_ROBUST_HAS_P_MAX),
+        (|_, d| d.rho_u = 0.0, ImmField::IMM_FIELD_ROBUST_RHO_U),
+        (|_, d| d.max_iterations = 0, ImmField::IMM_FIELD_ROBUST_MAX_ITERATIONS),
+        (|_, d| d.engagement = 2, ImmField::IMM_FIELD_ROBUST_ENGAGEMENT),
+        (|_, d| d.mass_min_ratio = 4.0, ImmField::IMM_FIELD_ROBUST_MASS_RATIO),
+        (|c, _| c.design = IMM_DESIGN_PAPER_FROZEN, ImmField::IMM_FIELD_DESIGN),
+    ];
+    let mut a = Buf::new(0);
+    let mem = a.at(0);
+    for (edit, field) in cases {
+        let (mut cfg, mut d) = (robust_config(), stored_default());
+        edit(&mut cfg, &mut d);
+        let mut bad = -1;
+        // SAFETY: valid pointers; `mem` has more than imm_controller_size() bytes.
+        let s = unsafe { imm_init_robust_stored(mem, a.bytes(), &cfg, &d, &mut bad) };
+        assert_eq!((s, bad), (ImmStatus::IMM_INVALID_FIELD, field as i32), "{field:?}");
+    }
+    // without the mass estimate the transition is not used
+    let mut d = stored_default();
+    d.has_mass = 0;
+    d.transition[0][0] = imm_real::NAN;
+    // SAFETY: as above.
+    let s =
+        unsafe { imm_init_robust_stored(mem, a.bytes(), &robust_config(), &d, ptr::null_mut()) };
+    assert_eq!(s, ImmStatus::IMM_OK);
+}
+
+/// The stored default design gives the controller `imm_init` designs on target: over vd1
+/// (3642 ticks, the plant stepped by `imm_plant_step` from the flat reference) every output of
+/// the stored controller, fed the on-target controller's states, is bit-identical.
+#[test]
+fn stored_design_equals_the_on_target_design() {
+    let cfg = robust_config();
+    let (mut a, mut b) = (Buf::new(0), Buf::new(0));
+    let (ma, mb) = (a.at(0), b.at(0));
+    let size = imm_controller_size();
+    let d = stored_default();
+    let mut x = [0.0 as imm_real; 4];
+    let mut duration = 0.0;
+    // SAFETY: valid pointers and buffers of more than `size` bytes.
+    unsafe {
+        assert_eq!(imm_init(ma, size, &cfg, ptr::null_mut()), ImmStatus::IMM_OK);
+        assert_eq!(imm_init_robust_stored(mb, size, &cfg, &d, ptr::null_mut()), ImmStatus::IMM_OK);
+        assert_eq!(imm_reference_state(&cfg, 0.0, x.as_mut_ptr()), ImmStatus::IMM_OK);
+        assert_eq!(imm_reference_duration(&cfg, &mut duration), ImmStatus::IMM_OK);
+    }
+    let ticks = (duration / cfg.ts - 1e-9).ceil() as u32;
+    let mut saturated = 0;
+    for k in 0..ticks {
+        let t = k as imm_real * cfg.ts;
+        let (mut oa, mut ob) = (std::mem::MaybeUninit::uninit(), std::mem::MaybeUninit::uninit());
+        // SAFETY: both initialised; valid pointers; IMM_OK means the outputs were written.
+        let (oa, ob): (ImmOutput, ImmOutput) = unsafe {
+            assert_eq!(imm_tick(ma, x.as_ptr(), t, oa.as_mut_ptr()), ImmStatus::IMM_OK);
+            assert_eq!(imm_tick(mb, x.as_ptr(), t, ob.as_mut_ptr()), ImmStatus::IMM_OK);
+            (oa.assume_init(), ob.assume_init())
+        };
+        assert_eq!(oa.u.to_bits(), ob.u.to_bits(), "tick {k}");
+        assert_eq!((oa.u_ff.to_bits(), oa.status), (ob.u_ff.to_bits(), ob.status), "tick {k}");
+        saturated += u32::from(oa.status & 3 != 0);
+        // SAFETY: valid pointers.
+        let s = unsafe { imm_plant_step(&cfg, x.as_mut_ptr(), oa.u, cfg.ts / 5.0, 5) };
+        assert_eq!(s, ImmStatus::IMM_OK);
+    }
+    assert_eq!(ticks, 3642);
+    assert!(saturated > 0, "the drive limits bind, the plan is engaged");
 }

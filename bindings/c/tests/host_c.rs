@@ -55,12 +55,18 @@ fn staticlib() -> PathBuf {
 
 /// Compiles `src` (relative to the crate) with the system C compiler into the test's temp dir.
 fn compile(src: &str, name: &str) -> PathBuf {
+    compile_with(src, name, &[])
+}
+
+/// [`compile`] with extra compiler arguments.
+fn compile_with(src: &str, name: &str, extra: &[String]) -> PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".to_string());
     let status = Command::new(&cc)
         .args(["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-I"])
         .arg(root.join("include"))
+        .args(extra)
         .arg(root.join(src))
         .arg(staticlib())
         .args(["-lm", "-lpthread", "-ldl", "-o"])
@@ -166,4 +172,64 @@ fn c_program_gain_design_matches_the_firmware_frozen_gain() {
     assert_eq!(c_ticks, u64::from(ticks));
     let rel = (c_rmse - fw).abs() / fw;
     assert!(rel <= RMSE_REL_TOL, "C {c_rmse:e} vs firmware {fw:e}");
+}
+
+/// A machine the repository does not ship: the default axis at 0.5 ms (the configuration
+/// `host_vd1.c` runs) with other robust-design settings: weights, a pressure limit, fewer
+/// ADMM iterations, the plan engaged whenever predicted.
+const MACHINE: &str = r#"
+name = "host-test"
+[controller]
+design = "robust"
+q = [0.02, 0.1, 1.0, 50.0]
+r = 0.3
+p_max = 4.0e6
+admm_iterations = 5
+engagement = "when_predicted"
+[estimator]
+sensors = ["speed", "pressure", "position", "velocity"]
+"#;
+
+/// The exported design of [`MACHINE`] (`imm-sim design --emit c`, in process) loaded by
+/// `imm_init_robust_stored` in the C program (`host_vd1.c stored`) equals the f64 constrained
+/// tracker imm-sim designs for the machine (`design_export::constrained_tracker`), run in Rust
+/// on the loop of `host_vd1.c` (flat start, the error sampled before the update, 5 RK4 steps
+/// of ts / 5), to [`RMSE_REL_TOL`]: the f64 literals of the export round-trip exactly.
+#[test]
+fn c_program_runs_an_exported_robust_design() {
+    use imm_sim::design_export::{self, Emit};
+    let m = design_export::parse(MACHINE, "<host-test>", "host-test").expect("machine");
+    let e = design_export::design(&m).expect("design");
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("exported_robust");
+    std::fs::create_dir_all(&dir).expect("tmp dir");
+    let header = dir.join("design.h");
+    std::fs::write(&header, design_export::emit(&e, Emit::C).expect("emit")).expect("write");
+    let define = format!("-DIMM_DESIGN_FILE=\"{}\"", header.display());
+    let exe = compile_with("tests/host_vd1.c", "host_vd1_stored", &[define]);
+    let (c_rmse, c_ticks) = run_args(&exe, &["stored".to_string()]);
+
+    let rcfg = m.robust.expect("robust machine");
+    let mut c = design_export::constrained_tracker(&rcfg).expect("constrained tracker");
+    let plant = imm_core::ImmServo::new(imm_core::ImmParams::<f64>::default()).expect("plant");
+    assert_eq!(rcfg.model, *plant.params(), "the machine is the default axis");
+    let profile = vd1::<f64>();
+    let ts = 5e-4;
+    assert_eq!(rcfg.timing.ts, ts);
+    let ticks = (profile.duration() / ts - 1e-9).ceil() as u64;
+    let mut x = plant.flat_reference(&profile.sample(0.0)).x;
+    let mut sq = 0.0;
+    for k in 0..ticks {
+        let t = k as f64 * ts;
+        let o = c.update(&x, &profile, t);
+        sq += (x[3] - o.reference.x[3]) * (x[3] - o.reference.x[3]);
+        let u = nalgebra::Vector1::new(o.u);
+        for _ in 0..5 {
+            x = imm_core::rk4_step(&plant, &x, &u, ts / 5.0);
+        }
+    }
+    let rust = (sq / ticks as f64).sqrt();
+    println!("exported robust design: C rmse_v {c_rmse:e}, Rust f64 tracker {rust:e}");
+    assert_eq!(c_ticks, ticks);
+    let rel = (c_rmse - rust).abs() / rust;
+    assert!(rel <= RMSE_REL_TOL, "C {c_rmse:e} vs Rust {rust:e}");
 }

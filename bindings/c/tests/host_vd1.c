@@ -4,11 +4,18 @@
  * (m/s, sampled at every tick before the update, as imm-sim's metrics) and the tick count.
  * Compiled and run by tests/host_c.rs; the minimal example of bindings/c/README.md.
  * Arguments (optional): the design, 0..4 (IMM_DESIGN_*; IMM_DESIGN_GAIN with the default gain of
- * imm_config_default), and the number of ticks (default: the ticks covering the profile). */
+ * imm_config_default), and the number of ticks (default: the ticks covering the profile).
+ * Built with -DIMM_DESIGN_FILE='"design.h"' (a file written by `imm-sim design MACHINE --emit c`),
+ * the design argument "stored" runs the robust design from its IMM_ROBUST_DESIGN through
+ * imm_init_robust_stored (the pressure limit IMM_ROBUST_P_MAX if the machine has one). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include "imm_control.h"
+#ifdef IMM_DESIGN_FILE
+#include IMM_DESIGN_FILE
+#endif
 
 /* Controller memory: static, aligned; imm_controller_size() must fit. */
 #define MEM_BYTES 65536
@@ -17,14 +24,29 @@ static _Alignas(16) unsigned char mem[MEM_BYTES];
 int main(int argc, char **argv) {
     ImmConfig cfg;
     if (imm_config_default(&cfg) != IMM_OK) return 10;
-    if (argc > 1) cfg.design = (uint32_t)atoi(argv[1]);
+    int stored = argc > 1 && strcmp(argv[1], "stored") == 0;
+    if (argc > 1 && !stored) cfg.design = (uint32_t)atoi(argv[1]);
     size_t size = imm_controller_size(), align = imm_controller_align();
     if (size > sizeof mem || align > 16) {
         fprintf(stderr, "controller needs %zu bytes aligned to %zu\n", size, align);
         return 11;
     }
     int32_t bad = -1;
-    ImmStatus st = imm_init(mem, sizeof mem, &cfg, &bad);
+    ImmStatus st;
+    if (stored) {
+#if defined(IMM_DESIGN_FILE) && IMM_HAS_ROBUST
+        cfg.design = IMM_DESIGN_ROBUST;
+#if IMM_ROBUST_HAS_P_MAX
+        cfg.p_max = IMM_ROBUST_P_MAX;
+#endif
+        st = imm_init_robust_stored(mem, sizeof mem, &cfg, &IMM_ROBUST_DESIGN, &bad);
+#else
+        fprintf(stderr, "built without a robust design file\n");
+        return 18;
+#endif
+    } else {
+        st = imm_init(mem, sizeof mem, &cfg, &bad);
+    }
     if (st != IMM_OK) {
         fprintf(stderr, "imm_init: status %d field %d\n", (int)st, (int)bad);
         return 12;

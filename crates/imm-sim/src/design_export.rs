@@ -27,7 +27,11 @@
 use crate::scenario::{ControllerFile, DesignName, EstimatorFile, ParamsFile, ScenarioError};
 use crate::scenario::{ReferenceFile, ScenarioFile, TimingFile};
 use crate::{SimConfig, Timing};
-use imm_core::control::{ConstrainedCache, ConstrainedTracker20, Design, RobustTracker};
+use imm_core::Real;
+use imm_core::control::{
+    ConstrainedCache, ConstrainedDesign, ConstrainedTracker20, DEFAULT_LAMBDA_OVER_RHO_P,
+    DEFAULT_RHO_P_OVER_Q4TS, DEFAULT_RHO_U_OVER_R, Design, Engagement, RobustTracker,
+};
 use imm_core::sampled::zoh_margins;
 use imm_core::{ImmParams, ImmServo};
 
@@ -249,6 +253,57 @@ pub struct RobustExport {
     pub transition: Option<[[f64; 5]; 5]>,
     /// ZOH margins of `k_inf` at `ts` (`None`: unstable at `ts`).
     pub margins: Option<Margins>,
+    /// The settings the target needs besides the matrices (the fields of the C API's
+    /// `ImmRobustDesign`).
+    pub settings: RobustSettings,
+}
+
+/// The constrained design's settings a target needs to run the stored constants
+/// (`ImmRobustDesign` of the C API, `bindings/c`): the solver's, the filter's and the mass
+/// estimate's, as `ConstrainedDesign` holds them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobustSettings {
+    /// Sensors of the Kalman gain (bit i: state x(i+1) measured).
+    pub sensor_mask: u32,
+    /// `u = sat(u_d - K e)` (`true`) or the pure `u = sat(-K e)`.
+    pub feedforward: bool,
+    /// The input weight r of the design (the penalties are derived from it).
+    pub r: f64,
+    /// The velocity weight q4 (scaled units; `rho_p` is derived from it).
+    pub q4: f64,
+    /// ADMM primal tolerance.
+    pub eps_primal: f64,
+    /// ADMM dual tolerance.
+    pub eps_dual: f64,
+    /// 0: the plan is solved when the LQR move would be clipped, 1: whenever predicted.
+    pub engagement: u32,
+    /// The load estimate starts from the static force balance.
+    pub equilibrium_start: bool,
+    /// Bandwidth of the load estimate's reference filter \[rad/s\].
+    pub load_bandwidth: f64,
+    /// Sensor noise std (rad/s, Pa, m, m/s).
+    pub meas_std: [f64; 4],
+    /// Process noise intensity on dx1..dx4 (per sqrt(s)).
+    pub process_std: [f64; 4],
+    /// Load random-walk intensity \[N/sqrt(s)\].
+    pub load_rate_std: f64,
+    /// Scale of the load state \[N\].
+    pub load_scale: f64,
+    /// The mass estimate: prior std \[kg\], rate std \[kg/sqrt(s)\], min and max ratio
+    /// (`None`: the model's mass).
+    pub mass: Option<[f64; 4]>,
+}
+
+/// The solver penalties `[rho_u, rho_p, lambda]` of a constrained design from its weights,
+/// as `ConstrainedDesign::with_period` and [`crate::closed_loop`] compute them (`R = r ts /
+/// 2`, `rho_u = 10 R`, `rho_p = 1000 q4 ts`, `lambda = rho_p`), in `T` and in the same order
+/// of operations: in f32 these are the values a target that designs in f32 computes, to the
+/// last bit (the Rust firmware's `ConstrainedDesign::<f32>::with_period`), which the f64
+/// values rounded to f32 are not (0.5 ms is not exact in binary).
+pub fn penalties<T: Real>(r: T, q4: T, ts: T) -> [T; 3] {
+    let rr = r * T::of_f64(0.5) * ts;
+    let rho_p = T::of_f64(DEFAULT_RHO_P_OVER_Q4TS) * q4 * ts;
+    [T::of_f64(DEFAULT_RHO_U_OVER_R) * rr, rho_p, T::of_f64(DEFAULT_LAMBDA_OVER_RHO_P) * rho_p]
 }
 
 /// Everything [`emit`] writes.
@@ -283,6 +338,9 @@ pub enum ExportError {
         /// The constant, e.g. `robust.k[3]`.
         name: String,
     },
+    /// The design's solver penalties are not those of [`penalties`] (the f32 values a target
+    /// would compute cannot be derived).
+    Penalties,
 }
 
 impl std::fmt::Display for ExportError {
@@ -291,6 +349,7 @@ impl std::fmt::Display for ExportError {
             Self::Design(e) => write!(f, "design refused: {e}"),
             Self::NotConstrained => write!(f, "controller.design is not \"robust\""),
             Self::NotFinite { name } => write!(f, "constant `{name}` is not finite"),
+            Self::Penalties => write!(f, "the solver penalties are not the default formula's"),
         }
     }
 }
@@ -377,8 +436,41 @@ pub fn constrained_tracker(cfg: &SimConfig) -> Result<ConstrainedTracker20<f64>,
     ConstrainedTracker20::new(model, cc.design(ed)).map_err(de)
 }
 
+fn settings(cd: &ConstrainedDesign<f64>) -> Result<RobustSettings, ExportError> {
+    let e = &cd.estimating;
+    let (r, q4) = (e.base.r, e.base.q[3]);
+    if penalties(r, q4, e.ts) != [cd.rho_u, cd.rho_p, cd.lambda] {
+        return Err(ExportError::Penalties);
+    }
+    let k = &e.estimator;
+    let sensor_mask = (0..4).filter(|&i| k.sensors[i]).map(|i| 1u32 << i).sum();
+    Ok(RobustSettings {
+        sensor_mask,
+        feedforward: e.base.feedforward,
+        r,
+        q4,
+        eps_primal: cd.eps_primal,
+        eps_dual: cd.eps_dual,
+        engagement: u32::from(cd.engagement == Engagement::WhenPredicted),
+        equilibrium_start: cd.equilibrium_start,
+        load_bandwidth: e.load_bandwidth,
+        meas_std: k.meas_std.into(),
+        process_std: k.process_std.into(),
+        load_rate_std: k.load_rate_std,
+        load_scale: k.load_scale,
+        mass: cd.mass.map(|m| [m.prior_std, m.rate_std, m.min_ratio, m.max_ratio]),
+    })
+}
+
 fn robust_export(cfg: &SimConfig) -> Result<RobustExport, ExportError> {
     let c = constrained_tracker(cfg)?;
+    constrained_export(&c, cfg)
+}
+
+fn constrained_export(
+    c: &ConstrainedTracker20<f64>,
+    cfg: &SimConfig,
+) -> Result<RobustExport, ExportError> {
     let k: &ConstrainedCache<f64, HORIZON> = c.cache();
     let cd = c.design();
     let d = cfg.design;
@@ -406,6 +498,7 @@ fn robust_export(cfg: &SimConfig) -> Result<RobustExport, ExportError> {
             .transition()
             .map(|p| core::array::from_fn(|i| core::array::from_fn(|j| p[(i, j)]))),
         margins: margins(&model, &d, &k.k_inf, cfg.timing.ts),
+        settings: settings(cd)?,
     })
 }
 
@@ -554,6 +647,9 @@ pub fn emit(e: &DesignExport, fmt: Emit) -> Result<String, ExportError> {
                     writeln!(s, "static const float IMM_{n}{d} = {init};").unwrap();
                 }
             }
+            if let Some(r) = &e.robust {
+                s += &c_structs(e.ts, r);
+            }
             writeln!(s, "\n#endif /* IMM_DESIGN_H */").unwrap();
         }
         Emit::Rust => {
@@ -584,4 +680,77 @@ pub fn emit(e: &DesignExport, fmt: Emit) -> Result<String, ExportError> {
         }
     }
     Ok(s)
+}
+
+/// The designated initialiser of the C API's `ImmRobustDesign` (bindings/c) for `r` at `ts`:
+/// with `target` the values an f32 target uses (every constant rounded to f32 from the f64
+/// design, as `ConstrainedCache::convert` and `T::of_f64` do; the penalties computed in f32 by
+/// [`penalties`]), else the f64 design.
+fn robust_initializer(ts: f64, r: &RobustExport, target: bool, indent: &str) -> String {
+    let lit = |v: f64| if target { format!("{:?}f", v as f32) } else { format!("{v:?}") };
+    let arr = |x: &[f64], dims: &[usize]| nested(x, dims, '{', '}', &lit);
+    let st = &r.settings;
+    let [rho_u, rho_p, lambda] = if target {
+        penalties(st.r as f32, st.q4 as f32, ts as f32).map(f64::from)
+    } else {
+        [r.rho_u, r.rho_p, r.lambda]
+    };
+    let mass = st.mass.unwrap_or([0.0; 4]);
+    let transition = r.transition.map(|t| t.concat()).unwrap_or_else(|| vec![0.0; 25]);
+    let fields: Vec<(&str, String)> = vec![
+        ("ts", lit(ts)),
+        ("sensor_mask", format!("{}u", st.sensor_mask)),
+        ("has_p_max", format!("{}u", u8::from(r.p_max.is_some()))),
+        ("feedforward", format!("{}u", u8::from(st.feedforward))),
+        ("scale", arr(&r.scale, &[4])),
+        ("rho_u", lit(rho_u)),
+        ("rho_p", lit(rho_p)),
+        ("lambda", lit(lambda)),
+        ("max_iterations", format!("{}u", r.max_iterations)),
+        ("eps_primal", lit(st.eps_primal)),
+        ("eps_dual", lit(st.eps_dual)),
+        ("engagement", format!("{}u", st.engagement)),
+        ("equilibrium_start", format!("{}u", u8::from(st.equilibrium_start))),
+        ("load_bandwidth", lit(st.load_bandwidth)),
+        ("meas_std", arr(&st.meas_std, &[4])),
+        ("process_std", arr(&st.process_std, &[4])),
+        ("load_rate_std", lit(st.load_rate_std)),
+        ("load_scale", lit(st.load_scale)),
+        ("has_mass", format!("{}u", u8::from(st.mass.is_some()))),
+        ("mass_prior_std", lit(mass[0])),
+        ("mass_rate_std", lit(mass[1])),
+        ("mass_min_ratio", lit(mass[2])),
+        ("mass_max_ratio", lit(mass[3])),
+        ("phi", arr(&r.phi.concat(), &[4, 4])),
+        ("gamma", arr(&r.gamma, &[4])),
+        ("k_inf", arr(&r.k_inf, &[4])),
+        ("k", arr(&r.k.concat(), &[r.k.len(), 4])),
+        ("inv_quu", arr(&r.inv_quu, &[r.inv_quu.len()])),
+        ("kalman", arr(&r.kalman.concat(), &[5, 4])),
+        ("transition", arr(&transition, &[5, 5])),
+    ];
+    let body: Vec<String> = fields.iter().map(|(n, v)| format!("{indent}    .{n} = {v}")).collect();
+    format!("{{\n{}\n{indent}}}", body.join(",\n"))
+}
+
+/// `static const ImmRobustDesign IMM_ROBUST_DESIGN`, for code that includes the C API's
+/// header `imm_control.h` first (guarded by its include guard `IMM_CONTROL_H`): the f32 values
+/// under `IMM_TARGET_NONE`, the f64 design otherwise (see [`robust_initializer`]).
+fn c_structs(ts: f64, r: &RobustExport) -> String {
+    let mut s = String::new();
+    writeln!(
+        s,
+        "\n/* The robust design for imm_init_robust_stored (bindings/c, imm_control.h). */"
+    )
+    .unwrap();
+    writeln!(s, "#ifdef IMM_CONTROL_H").unwrap();
+    writeln!(s, "#ifdef IMM_TARGET_NONE").unwrap();
+    let t = robust_initializer(ts, r, true, "");
+    writeln!(s, "static const ImmRobustDesign IMM_ROBUST_DESIGN = {t};").unwrap();
+    writeln!(s, "#else").unwrap();
+    let h = robust_initializer(ts, r, false, "");
+    writeln!(s, "static const ImmRobustDesign IMM_ROBUST_DESIGN = {h};").unwrap();
+    writeln!(s, "#endif /* IMM_TARGET_NONE */").unwrap();
+    writeln!(s, "#endif /* IMM_CONTROL_H */").unwrap();
+    s
 }

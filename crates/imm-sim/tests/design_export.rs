@@ -4,6 +4,10 @@
 //! ts 1 ms): the JSON written by the CLI equals the in-process design, the C header compiles
 //! with the system C compiler (`cc -std=c99 -Wall -Werror -fsyntax-only`), the Rust module
 //! compiles with `rustc --crate-type lib --edition 2021`, and a bad field is an error naming it.
+//! The C header's `IMM_ROBUST_DESIGN` compiles after the C API's `imm_control.h` (bindings/c)
+//! for the host (double) and for the target (`IMM_TARGET_NONE`, float); for the default machine
+//! its f32 values are bit for bit the constants the Rust firmware's build.rs stores and the
+//! settings its f32 `ConstrainedDesign::with_period` computes.
 
 use imm_core::control::{ConstrainedTracker20, RobustTracker};
 use imm_core::{ImmParams, ImmServo};
@@ -120,6 +124,24 @@ fn check_machine(machine: &Path, dir: &Path) -> DesignExport {
         .output()
         .expect("the system C compiler `cc`");
     assert!(o.status.success(), "cc: {}", String::from_utf8_lossy(&o.stderr));
+    // after the C API's header: the struct initialiser, for the host and for the target
+    let c_api = dir.join("api.c");
+    std::fs::write(
+        &c_api,
+        "#include \"imm_control.h\"\n#include \"imm_design.h\"\n\
+         int main(void) { return IMM_ROBUST_DESIGN.k[19][3] > 0 ? 0 : 1; }\n",
+    )
+    .unwrap();
+    for target in [false, true] {
+        let o = Command::new("cc")
+            .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-fsyntax-only", "-I"])
+            .arg(root().join("bindings/c/include"))
+            .args(target.then_some("-DIMM_TARGET_NONE"))
+            .arg(&c_api)
+            .output()
+            .expect("the system C compiler `cc`");
+        assert!(o.status.success(), "cc (target {target}): {}", String::from_utf8_lossy(&o.stderr));
+    }
 
     // Rust module: compiles as a library
     let rs = dir.join("imm_design.rs");
@@ -200,4 +222,92 @@ fn bad_fields_are_named() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("plant.mt"));
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The `IMM_TARGET_NONE` initialiser of `IMM_ROBUST_DESIGN` in `header`: each field's numbers.
+fn target_fields(header: &str) -> Vec<(String, Vec<String>)> {
+    let start = header.find("#ifdef IMM_TARGET_NONE").expect("target block");
+    let end = start + header[start..].find("#else").expect("host block");
+    header[start..end]
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix('.'))
+        .map(|l| {
+            let (name, value) = l.split_once(" = ").expect("field = value");
+            let nums = value
+                .split(|c: char| "{}, ".contains(c))
+                .filter(|t| !t.is_empty())
+                .map(|t| t.trim_end_matches(['f', 'u']).to_string())
+                .collect();
+            (name.to_string(), nums)
+        })
+        .collect()
+}
+
+/// The default machine's exported f32 robust design is the Rust firmware's: the constants
+/// its build.rs stores (the f64 `ConstrainedTracker20` of the default axis at 0.5 ms with
+/// `ConstrainedDesign::with_period`: `ConstrainedCache::convert::<f32>`, the Kalman gain and
+/// the transition `as f32`), and the settings the firmware's f32
+/// `ConstrainedDesign::<f32>::with_period(5e-4)` holds, every value bit for bit (so the C
+/// firmware's constrained run can equal the Rust firmware's to the last digit).
+#[test]
+fn default_machine_target_design_is_the_firmware_design() {
+    use imm_core::control::{ConstrainedDesign, Engagement};
+    let e =
+        design_export::design(&design_export::load(&root().join("machines/default.toml")).unwrap())
+            .unwrap();
+    let header = design_export::emit(&e, design_export::Emit::C).unwrap();
+    let fields = target_fields(&header);
+    assert_eq!(fields.len(), 30, "every field of ImmRobustDesign");
+
+    let model = ImmServo::new(ImmParams::<f64>::default()).unwrap();
+    let c = ConstrainedTracker20::new(model, ConstrainedDesign::with_period(5e-4)).unwrap();
+    let k = c.cache().convert::<f32>();
+    let l = c.observer().load_observer().gain().map(|v| v as f32);
+    let p = c.observer().transition().unwrap().map(|v| v as f32);
+    let d = ConstrainedDesign::<f32>::with_period(5e-4);
+    let est = &d.estimating;
+    let kd = &est.estimator;
+    let m = d.mass.unwrap();
+    let flag = |b: bool| f32::from(u8::from(b));
+    let expect: Vec<(&str, Vec<f32>)> = vec![
+        ("ts", vec![est.ts]),
+        ("sensor_mask", vec![15.0]),
+        ("has_p_max", vec![flag(d.p_max.is_finite())]),
+        ("feedforward", vec![flag(est.base.feedforward)]),
+        ("scale", est.base.scale.iter().copied().collect()),
+        ("rho_u", vec![d.rho_u]),
+        ("rho_p", vec![d.rho_p]),
+        ("lambda", vec![d.lambda]),
+        ("max_iterations", vec![d.max_iterations as f32]),
+        ("eps_primal", vec![d.eps_primal]),
+        ("eps_dual", vec![d.eps_dual]),
+        ("engagement", vec![flag(d.engagement == Engagement::WhenPredicted)]),
+        ("equilibrium_start", vec![flag(d.equilibrium_start)]),
+        ("load_bandwidth", vec![est.load_bandwidth]),
+        ("meas_std", kd.meas_std.iter().copied().collect()),
+        ("process_std", kd.process_std.iter().copied().collect()),
+        ("load_rate_std", vec![kd.load_rate_std]),
+        ("load_scale", vec![kd.load_scale]),
+        ("has_mass", vec![1.0]),
+        ("mass_prior_std", vec![m.prior_std]),
+        ("mass_rate_std", vec![m.rate_std]),
+        ("mass_min_ratio", vec![m.min_ratio]),
+        ("mass_max_ratio", vec![m.max_ratio]),
+        ("phi", (0..16).map(|i| k.phi[(i / 4, i % 4)]).collect()),
+        ("gamma", k.gamma.iter().copied().collect()),
+        ("k_inf", k.k_inf.iter().copied().collect()),
+        ("k", k.k.iter().flat_map(|r| r.iter().copied()).collect()),
+        ("inv_quu", k.inv_quu.to_vec()),
+        ("kalman", (0..20).map(|i| l[(i / 4, i % 4)]).collect()),
+        ("transition", (0..25).map(|i| p[(i / 5, i % 5)]).collect()),
+    ];
+    assert!(!d.p_max.is_finite() && kd.sensors == [true; 4]);
+    for ((name, nums), (ename, values)) in fields.iter().zip(&expect) {
+        assert_eq!(name, ename);
+        let got: Vec<f32> = nums.iter().map(|t| t.parse::<f32>().unwrap()).collect();
+        assert_eq!(got.len(), values.len(), "{name}");
+        for (i, (g, v)) in got.iter().zip(values).enumerate() {
+            assert_eq!(g.to_bits(), v.to_bits(), "{name}[{i}]: exported {g:e}, firmware {v:e}");
+        }
+    }
 }
