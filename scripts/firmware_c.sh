@@ -155,7 +155,7 @@ c_image() {
     RAM=$((DATA + BSS + PEAK))
     SIZE_REPORT=$(
         printf '%s\n' "$SIZES" | awk 'NR<=2 || $1 ~ /^\.(vector_table|text|rodata|data|bss)$/'
-        printf 'flash = .text + .rodata + .data = %d + %d + %d = %d bytes (%s KiB; + .vector_table %d); of it the C code %d bytes, the library (controller, plant, compiler builtins) %d bytes\n' \
+        printf 'flash = .text + .rodata + .data = %d + %d + %d = %d bytes (%s KiB; + .vector_table %d); of it the C objects (code, the exported design constants) %d bytes, the library (controller, plant, compiler builtins) %d bytes\n' \
             "$TEXT" "$RODATA" "$DATA" "$FLASH" "$(kib "$FLASH")" "$VT" "$CCODE" "$((FLASH - CCODE))"
         printf 'RAM   = .data + .bss + peak stack = %d + %d + %d = %d bytes (%s KiB; .bss holds the 8 KiB controller buffer)\n' \
             "$DATA" "$BSS" "$PEAK" "$RAM" "$(kib "$RAM")"
@@ -173,7 +173,7 @@ c_image() {
     [ "$FLASH" -le "$BUDGET_FLASH" ] || fail "C $name: flash $FLASH bytes > $BUDGET_FLASH"
     [ "$PEAK" -gt 0 ] || fail "C $name: no peak stack reported"
     [ "$PEAK" -le "$BUDGET_STACK" ] || fail "C $name: peak stack $PEAK bytes > $BUDGET_STACK"
-    IMG_SUMMARY+=("$(printf 'C image %-11s flash %d B (%s KiB, budget %d; C code %d B)  peak stack %d B (budget %d)  RAM %d B' \
+    IMG_SUMMARY+=("$(printf 'C image %-11s flash %d B (%s KiB, budget %d; C objects %d B)  peak stack %d B (budget %d)  RAM %d B' \
         "$name" "$FLASH" "$(kib "$FLASH")" "$BUDGET_FLASH" "$CCODE" "$PEAK" "$BUDGET_STACK" "$RAM")")
 }
 

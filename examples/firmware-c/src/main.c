@@ -17,7 +17,9 @@
  *   frozen_gain  IMM_DESIGN_GAIN with the Rust firmware's FROZEN_GAIN_SI (every image)
  *   every_tick   IMM_DESIGN_PAPER_EVERY_TICK, designed on the target by imm_init
  *   warm         IMM_DESIGN_PAPER_WARM, designed on the target by imm_init
- *   constrained  IMM_DESIGN_ROBUST
+ *   constrained  IMM_DESIGN_ROBUST loaded by imm_init_robust_stored from the exported constants
+ *                IMM_ROBUST_DESIGN of design.h (written at build time by `imm-sim design
+ *                machines/default.toml --emit c`): nothing is designed on the target
  *
  * Cost: under -icount shift=0 one SysTick tick (25 MHz) is exactly 40 guest instructions;
  * every imm_tick and imm_plant_step call is bracketed by two reads of the free-running SysTick
@@ -27,6 +29,9 @@
 #include <stdint.h>
 #include "imm_control.h"
 #include "io.h"
+#ifdef FW_ROBUST
+#include "design.h"
+#endif
 
 #if !defined(FW_PAPER) && !defined(FW_ROBUST)
 #error "define the designs of the image: FW_PAPER and/or FW_ROBUST"
@@ -43,11 +48,9 @@
 #define H ((float)1e-4)
 #define TS ((float)5e-4)
 
-#ifdef IMM_DESIGN_GAIN
 /* The Rust firmware's frozen-gain baseline FROZEN_GAIN_SI, the SI gain of the default design
  * at 100 mm/s (docs/model.md section 6): V/(rad/s), V/Pa, V/m, V/(m/s). */
 static const float FROZEN_GAIN_SI[4] = {(float)0.0475, (float)2.30e-5, (float)30.0, (float)174.0};
-#endif
 
 /* --- internal checks (the Rust firmware's CHECK_*) ------------------------------------- */
 #define CHECK_NONFINITE (1u << 0)
@@ -225,18 +228,18 @@ static uint32_t check(const Stats *s) {
 typedef struct Policy {
     const char *name;
     uint32_t design;
+    /* the robust design's constants to load (imm_init_robust_stored), or none (imm_init) */
+    const ImmRobustDesign *stored;
 } Policy;
 
 static const Policy POLICIES[] = {
-#ifdef IMM_DESIGN_GAIN
-    {"frozen_gain", IMM_DESIGN_GAIN},
-#endif
+    {"frozen_gain", IMM_DESIGN_GAIN, 0},
 #ifdef FW_PAPER
-    {"every_tick", IMM_DESIGN_PAPER_EVERY_TICK},
-    {"warm", IMM_DESIGN_PAPER_WARM},
+    {"every_tick", IMM_DESIGN_PAPER_EVERY_TICK, 0},
+    {"warm", IMM_DESIGN_PAPER_WARM, 0},
 #endif
 #ifdef FW_ROBUST
-    {"constrained", IMM_DESIGN_ROBUST},
+    {"constrained", IMM_DESIGN_ROBUST, &IMM_ROBUST_DESIGN},
 #endif
 };
 #define N_POLICIES (sizeof POLICIES / sizeof POLICIES[0])
@@ -251,11 +254,11 @@ typedef struct Result {
 } Result;
 static Result results[N_POLICIES];
 
-static void print_policy(const char *name, const Stats *s, uint64_t init_insn,
+static void print_policy(const Policy *p, const Stats *s, uint64_t init_insn,
                          uint32_t stack_init, uint32_t stack_run, uint64_t ovh) {
     Line l = {0};
     line_str(&l, "policy ");
-    line_str(&l, name);
+    line_str(&l, p->name);
     line_str(&l, ":");
     line_end(&l);
     line_str(&l, "  velocity RMSE ");
@@ -287,7 +290,7 @@ static void print_policy(const char *name, const Stats *s, uint64_t init_insn,
     line_exp(&l, s->xd_end[3], 3);
     line_str(&l, ")");
     line_end(&l);
-    line_str(&l, "  [meas] imm_init: ");
+    line_str(&l, p->stored ? "  [meas] imm_init_robust_stored: " : "  [meas] imm_init: ");
     line_u64(&l, init_insn);
     line_str(&l, " insn; imm_tick: ");
     line_milli(&l, meter_milli(&s->ctrl, ovh));
@@ -303,7 +306,7 @@ static void print_policy(const char *name, const Stats *s, uint64_t init_insn,
     line_u64(&l, s->plant.calls);
     line_str(&l, " calls)");
     line_end(&l);
-    line_str(&l, "  [stack] peak of imm_init ");
+    line_str(&l, "  [stack] peak of the initialisation ");
     line_u64(&l, stack_init);
     line_str(&l, " bytes, of the closed loop ");
     line_u64(&l, stack_run);
@@ -348,12 +351,11 @@ int main(void) {
         if (imm_config_default(&cfg) != IMM_OK) return (int)CHECK_SETUP;
         cfg.design = p->design;
         cfg.ts = TS;
-#ifdef IMM_DESIGN_GAIN
         for (int j = 0; j < 4; j++) cfg.gain[j] = FROZEN_GAIN_SI[j];
-#endif
         int32_t bad = -1;
         uint32_t t0 = systick();
-        ImmStatus st = imm_init(mem, sizeof mem, &cfg, &bad);
+        ImmStatus st = p->stored ? imm_init_robust_stored(mem, sizeof mem, &cfg, p->stored, &bad)
+                                 : imm_init(mem, sizeof mem, &cfg, &bad);
         uint32_t t1 = systick();
         uint64_t init_insn = (uint64_t)elapsed(t0, t1) * INSN_PER_SYSTICK;
         if (st != IMM_OK) {
@@ -374,7 +376,7 @@ int main(void) {
         if (stack_init > peak) peak = stack_init;
         if (stack_run > peak) peak = stack_run;
         results[i].ctrl_milli = meter_milli(&s->ctrl, ovh);
-        print_policy(p->name, s, init_insn, stack_init, stack_run, ovh);
+        print_policy(p, s, init_insn, stack_init, stack_run, ovh);
         if (s->bad_status) {
             line_str(&l, "  imm_tick / imm_plant_step failed: status ");
             line_u64(&l, s->bad_status);
