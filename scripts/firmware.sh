@@ -12,17 +12,23 @@
 #   cycle        --no-default-features --features cycle: frozen_gain, cycle (issue 21: the
 #                injection cycle, CycleController20 on InjectionPlant until Phase::Done)
 #
-# Environment: QEMU_TIMEOUT (s, default 120), HOST_PROFILE (cargo profile of the host reference,
-# default dev), FW_FEATURES (cargo features of one firmware image instead of the two, added to
-# the default features, e.g. "constrained" for every policy in one image, over the flash
-# budget), TOL_REL, TOL_ABS, TOL_F32 (below).
+# Environment: IMM_MACHINE (the machine file both the firmware, at build time, and the host
+# reference, at run time, read: axis, control period, designs; a relative path is resolved
+# against the repository root; default machines/default.toml; examples/firmware/README.md,
+# "Machine"), QEMU_TIMEOUT (s, default 120), HOST_PROFILE (cargo profile of the host
+# reference, default dev), FW_FEATURES (cargo features of one firmware image instead of the
+# three, added to the default features, e.g. "constrained" for every policy in one image,
+# over the flash budget), FW_TARGET_DIR (below), TOL_REL, TOL_ABS, TOL_F32 (below).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
 FW=$ROOT/examples/firmware
-# Honours CARGO_TARGET_DIR (as cargo does) for the firmware build and the host reference.
-# Each image's ELF is copied next to the build's as imm-firmware-<image>.
-ELF=${CARGO_TARGET_DIR:-$FW/target}/thumbv7em-none-eabihf/release/imm-firmware
+# Honours CARGO_TARGET_DIR (as cargo does) for the firmware build and the host reference;
+# FW_TARGET_DIR, if set, is the firmware's own (default: CARGO_TARGET_DIR, else
+# examples/firmware/target). Each image's ELF is copied next to the build's as
+# imm-firmware-<image>.
+FW_TARGET_DIR=${FW_TARGET_DIR:-${CARGO_TARGET_DIR:-$FW/target}}
+ELF=$FW_TARGET_DIR/thumbv7em-none-eabihf/release/imm-firmware
 REPORT=$ROOT/target/firmware-report.txt
 QEMU_TIMEOUT=${QEMU_TIMEOUT:-120}
 HOST_PROFILE=${HOST_PROFILE:-dev}
@@ -80,6 +86,8 @@ TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 RESULTS=$TMP/results       # "<image> RESULT policy=..." of every image
 : >"$RESULTS"
+MACHINES=$TMP/machines     # "<image> MACHINE hash=... ts=... name=..." of every image
+: >"$MACHINES"
 IMG_SUMMARY=()             # one line per image: flash, controller + plant, stack, RAM
 REPORT_IMAGES=$TMP/report  # firmware output and size of every image, for the report
 : >"$REPORT_IMAGES"
@@ -89,7 +97,7 @@ image() {
     local name=$1 args=$2 out=$TMP/fw-$1.out elf=$ELF-$1 rc
     step "image $name: build firmware (release: opt-level 3, fat LTO, 1 codegen unit, panic = abort; cargo build --release $args)"
     # shellcheck disable=SC2086 # the arguments are words
-    (cd "$FW" && cargo build --release $args)
+    (cd "$FW" && CARGO_TARGET_DIR="$FW_TARGET_DIR" cargo build --release $args)
     cp "$ELF" "$elf"
 
     step "image $name: run under QEMU (timeout ${QEMU_TIMEOUT} s)"
@@ -106,6 +114,7 @@ image() {
         fail "$name: firmware exit status $rc (internal check mask, see src/main.rs CHECK_*; 101 = panic)"
     fi
     grep '^RESULT ' "$out" | sed "s/^/$name /" >>"$RESULTS" || true
+    grep '^MACHINE ' "$out" | sed "s/^/$name /" >>"$MACHINES" || true
 
     step "image $name: size (arm-none-eabi-size -A)"
     local SIZES TEXT RODATA DATA BSS UNINIT VT PEAK FLASH CTRL_PLANT FMT_BYTES REST_BYTES RAM SIZE_REPORT
@@ -167,6 +176,7 @@ image() {
         "$name" "$FLASH" "$(kib "$FLASH")" "$CTRL_PLANT" "$(kib "$CTRL_PLANT")" "$BUDGET_FLASH" "$PEAK" "$BUDGET_STACK" "$RAM")")
 }
 
+step "machine: ${IMM_MACHINE:-machines/default.toml} (IMM_MACHINE; relative to the repository root)"
 for img in "${IMAGES[@]}"; do
     image "${img%%|*}" "${img#*|}"
 done
@@ -176,12 +186,28 @@ step "host reference (cargo build --workspace --profile $HOST_PROFILE --example 
 # of the root package alone resolves other features and rebuilds faer and the rest).
 cargo build --quiet --workspace --profile "$HOST_PROFILE" --example firmware_reference
 HOST_DIR=$([ "$HOST_PROFILE" = dev ] && echo debug || echo "$HOST_PROFILE")
-HOST_OUT=$("${CARGO_TARGET_DIR:-$ROOT/target}/$HOST_DIR/examples/firmware_reference")
+HOST_OUT=$("${CARGO_TARGET_DIR:-$ROOT/target}/$HOST_DIR/examples/firmware_reference") ||
+    fail "host reference exited with status $? (its message above)"
 printf '%s\n' "$HOST_OUT"
 
 step "checks"
 kv() { sed -n "s/.* $1=\([^ ]*\).*/\1/p" <<<"$2"; }
 SUMMARY=()
+# Both programs ran the same machine: the FNV-1a hash of the machine file's bytes that each
+# image's build.rs read equals the one the host reference read.
+HOST_MACHINE=$(grep '^HOST machine ' <<<"$HOST_OUT" || true)
+HOST_HASH=$(kv hash " $HOST_MACHINE")
+[ -n "$HOST_HASH" ] || fail "no HOST machine line from the host reference"
+while read -r img line; do
+    [ -n "$line" ] || continue
+    h=$(kv hash " $line")
+    [ "$h" = "$HOST_HASH" ] ||
+        fail "$img: firmware built for machine hash $h, host reference ran $HOST_HASH (IMM_MACHINE changed between the builds?)"
+done <"$MACHINES"
+for img in "${IMAGES[@]}"; do
+    grep -q "^${img%%|*} MACHINE " "$MACHINES" || fail "${img%%|*}: no MACHINE line from the firmware"
+done
+SUMMARY+=("machine $(kv name " $HOST_MACHINE") (${IMM_MACHINE:-machines/default.toml}, FNV-1a $HOST_HASH), ts $(kv ts " $HOST_MACHINE") s")
 NRES=0
 while read -r img line; do
     [ -n "$line" ] || continue

@@ -5,14 +5,17 @@
 //! Cycle: the plate two-stage cycle of `tests/cycle.rs` (60 mm/s over 40 mm, then 30 mm/s over
 //! 25 mm, blends of 30 ms, the profile built with `stop = false`; switchover by stroke at
 //! 62 mm; hold 3 MPa for 0.5 s with a 30 ms blend), the default process model
-//! (`ProcessParams::default`) in controller and plant, the axis with `FL = 0`.
+//! (`ProcessParams::default`) in controller and plant, the machine's axis (`src/machine.rs`)
+//! with `FL = 0`.
 //! Controller: `imm_core::control::CycleController20` assembled by `from_parts` from a
-//! `ConstrainedTracker20` (`with_cache`, [`fill_design`]) and a `PressureLoop` (`with_gains`,
-//! the default hold weights), whose constants are designed in f64 ([`design_f64`]).
+//! `ConstrainedTracker20` (`with_cache`, [`fill_design`]: the machine's constrained design) and
+//! a `PressureLoop` (`with_gains`, the default hold weights), whose constants are designed in
+//! f64 ([`design_f64`]).
 //! Plant: `InjectionPlant` (axis, melt and cavity, 6 states), from rest at `y = 0`, stepped by
-//! `rk4_substeps` (5 RK4 steps of 0.1 ms per 0.5 ms tick, zero-order hold). At tick k
-//! (`t = k TS`) the controller measures the four axis states exactly (no noise); the run ends
-//! on the first tick the controller reports `Phase::Done` (at most [`MAX_TICKS`]).
+//! `rk4_substeps` (`Timing::substeps` RK4 steps of 0.1 ms per tick of the machine's period,
+//! zero-order hold). At tick k (`t = k ts`) the controller measures the four axis states
+//! exactly (no noise); the run ends on the first tick the controller reports `Phase::Done` (at
+//! most `Timing::cycle_ticks`, 3 s).
 //!
 //! Metrics (the definitions of `tests/cycle.rs`, on the true states before the tick's
 //! command): fill velocity RMSE against the profile over stroke, `v - v_profile(y)` with
@@ -26,7 +29,8 @@
 // Each of the three programs uses a subset.
 #![allow(dead_code)]
 
-use crate::scenario::{Kahan, Meter, SUBSTEPS, Slot, TS};
+use crate::machine::Machine;
+use crate::scenario::{Kahan, Meter, Slot, Timing};
 use crate::tracker::ConstrainedConstants;
 use core::hint::black_box;
 use imm_core::control::{
@@ -51,14 +55,12 @@ pub const HOLD: [(f64, f64); 1] = [(3.0e6, 0.5)];
 /// Stroke up to which the plant's melt model is valid \[m\] (the shot's end; the screw never
 /// gets there).
 pub const PLANT_Y_MAX: f64 = 0.084;
-/// Longest run: 3 s of ticks (the plate cycle is done after about 1.6 s).
-pub const MAX_TICKS: u32 = 6000;
 /// Hold ticks this long into their stage count for the hold RMSE \[s\] (`tests/cycle.rs`).
 pub const HOLD_SETTLE: f64 = 0.05;
 
-/// The injection axis with `FL = 0` (the melt is the load).
-pub fn axis<T: Real>() -> Option<ImmServo<T>> {
-    ImmServo::new(ImmParams { fl: T::zero(), ..ImmParams::default() }).ok()
+/// The machine's injection axis with `FL = 0` (the melt is the load).
+pub fn axis<T: Real>(m: &Machine) -> Option<ImmServo<T>> {
+    ImmServo::new(ImmParams { fl: T::zero(), ..m.params() }).ok()
 }
 
 /// The filling velocity profile over its own time (`stop = false`).
@@ -67,21 +69,22 @@ pub fn profile<T: Real>() -> Option<VelocityProfile<T>> {
     VelocityProfile::multi_stage(&st, T::of_f64(BLEND), false).ok()
 }
 
-/// The filling tracker's design at the period `ts` \[s\]: the default
-/// `ConstrainedDesign::with_period` (no pressure limit) with `reanchor_position = false` (the
-/// cycle's stroke clock re-anchors the reference).
-pub fn fill_design<T: Real>(ts: T) -> ConstrainedDesign<T> {
-    ConstrainedDesign { reanchor_position: false, ..ConstrainedDesign::with_period(ts) }
+/// The filling tracker's design: the machine's constrained design
+/// (`Machine::constrained_design`; the default machine: `ConstrainedDesign::with_period`, no
+/// pressure limit) with `reanchor_position = false` (the cycle's stroke clock re-anchors the
+/// reference).
+pub fn fill_design<T: Real>(m: &Machine) -> ConstrainedDesign<T> {
+    ConstrainedDesign { reanchor_position: false, ..m.constrained_design() }
 }
 
-/// The cycle's design at the period `ts` \[s\].
+/// The cycle's design on machine `m`.
 ///
 /// # Errors
 /// [`CycleError::Hold`] for the holding profile.
-pub fn cycle_design<T: Real>(ts: T) -> Result<CycleDesign<T>, CycleError> {
+pub fn cycle_design<T: Real>(m: &Machine) -> Result<CycleDesign<T>, CycleError> {
     let hold = HOLD.map(|(p, d)| (T::of_f64(p), T::of_f64(d)));
     Ok(CycleDesign {
-        fill: fill_design(ts),
+        fill: fill_design(m),
         process: ProcessParams::default(),
         switchover: SwitchoverDesign {
             stroke: Some(T::of_f64(SWITCHOVER_STROKE)),
@@ -93,10 +96,10 @@ pub fn cycle_design<T: Real>(ts: T) -> Result<CycleDesign<T>, CycleError> {
     })
 }
 
-/// The simulated plant: the axis with the melt and cavity of the default process.
-pub fn plant<T: Real>() -> Option<InjectionPlant<T>> {
+/// The simulated plant: the machine's axis with the melt and cavity of the default process.
+pub fn plant<T: Real>(m: &Machine) -> Option<InjectionPlant<T>> {
     let melt = MeltModel::new(ProcessParams::default(), T::of_f64(PLANT_Y_MAX)).ok()?;
-    Some(InjectionPlant::new(axis()?, melt))
+    Some(InjectionPlant::new(axis(m)?, melt))
 }
 
 /// Why the cycle could not be set up.
@@ -118,10 +121,13 @@ pub enum SetupError {
 ///
 /// # Errors
 /// [`SetupError`] naming the part.
-pub fn design_f64(ts: f64) -> Result<(ConstrainedTracker20<f64>, PressureLoop<f64>), SetupError> {
-    let a = axis::<f64>().ok_or(SetupError::Model)?;
-    let fill = ConstrainedTracker20::new(a, fill_design(ts)).map_err(SetupError::Fill)?;
-    let base = fill_design(ts).estimating.base;
+pub fn design_f64(
+    m: &Machine,
+) -> Result<(ConstrainedTracker20<f64>, PressureLoop<f64>), SetupError> {
+    let ts = m.ts;
+    let a = axis::<f64>(m).ok_or(SetupError::Model)?;
+    let fill = ConstrainedTracker20::new(a, fill_design(m)).map_err(SetupError::Fill)?;
+    let base = fill_design::<f64>(m).estimating.base;
     let hold = PressureLoop::new(a, DEFAULT_HOLD_Q, DEFAULT_HOLD_R, ts, base.u_min, base.u_max)
         .map_err(|_| SetupError::PressureLoop)?;
     Ok((fill, hold))
@@ -134,22 +140,22 @@ pub fn design_f64(ts: f64) -> Result<(ConstrainedTracker20<f64>, PressureLoop<f6
 /// # Errors
 /// [`SetupError`] naming the part.
 pub fn from_parts<T: Real>(
-    ts: f64,
+    m: &Machine,
     cache: ConstrainedCache<T, DEFAULT_HORIZON>,
     kalman: SMatrix<T, 5, 4>,
     transition: Option<SMatrix<T, 5, 5>>,
     hold_gain: [T; 3],
 ) -> Result<CycleController20<T>, SetupError> {
-    let ts = T::of_f64(ts);
-    let a = axis::<T>().ok_or(SetupError::Model)?;
-    let design = fill_design(ts);
+    let ts = T::of_f64(m.ts);
+    let a = axis::<T>(m).ok_or(SetupError::Model)?;
+    let design = fill_design(m);
     let fill = ConstrainedTracker20::with_cache(a, design, cache, kalman, transition)
         .map_err(SetupError::Fill)?;
     let base = design.estimating.base;
     let hold = PressureLoop::with_gains(a, hold_gain, ts, base.u_min, base.u_max)
         .map_err(|_| SetupError::PressureLoop)?;
     let profile = profile::<T>().ok_or(SetupError::Model)?;
-    let design = cycle_design(ts).map_err(SetupError::Cycle)?;
+    let design = cycle_design(m).map_err(SetupError::Cycle)?;
     CycleController20::from_parts(fill, hold, profile, design).map_err(SetupError::Cycle)
 }
 
@@ -158,12 +164,12 @@ pub fn from_parts<T: Real>(
 ///
 /// # Errors
 /// [`SetupError`] naming the part.
-pub fn host<T: Real>(ts: f64) -> Result<CycleController20<T>, SetupError> {
-    let (fill, hold) = design_f64(ts)?;
+pub fn host<T: Real>(m: &Machine) -> Result<CycleController20<T>, SetupError> {
+    let (fill, hold) = design_f64(m)?;
     let kalman = fill.observer().load_observer().gain().map(T::of_f64);
     let transition = fill.observer().transition().map(|p| p.map(T::of_f64));
     let g = hold.gain().map(T::of_f64);
-    from_parts(ts, fill.cache().convert::<T>(), kalman, transition, g)
+    from_parts(m, fill.cache().convert::<T>(), kalman, transition, g)
 }
 
 /// The cycle in `T` from the constants build.rs stored in f32 (the filling tracker's in
@@ -176,7 +182,7 @@ pub fn host<T: Real>(ts: f64) -> Result<CycleController20<T>, SetupError> {
 // controller code by the flash split of scripts/firmware.sh instead of as part of `main`.
 #[inline(never)]
 pub fn stored<T: Real>(
-    ts: f64,
+    m: &Machine,
     k: &ConstrainedConstants,
     hold_gain: &[f32; 3],
 ) -> Result<CycleController20<T>, SetupError> {
@@ -190,7 +196,7 @@ pub fn stored<T: Real>(
     };
     let kalman = SMatrix::<T, 5, 4>::from_fn(|i, j| c(k.kalman[i][j]));
     let transition = k.transition.map(|p| SMatrix::<T, 5, 5>::from_fn(|i, j| c(p[i][j])));
-    from_parts(ts, cache, kalman, transition, hold_gain.map(c))
+    from_parts(m, cache, kalman, transition, hold_gain.map(c))
 }
 
 /// Metrics of one cycle.
@@ -223,7 +229,7 @@ pub struct CycleStats<T> {
     pub fail: u32,
     /// Ticks with a non-finite state or command.
     pub nonfinite: u32,
-    /// The controller reported `Phase::Done` within [`MAX_TICKS`].
+    /// The controller reported `Phase::Done` within `Timing::cycle_ticks`.
     pub done: bool,
 }
 
@@ -231,9 +237,10 @@ pub struct CycleStats<T> {
 pub fn run<T: Real, M: Meter>(
     ctrl: &mut CycleController20<T>,
     plant: &InjectionPlant<T>,
+    timing: &Timing,
     meter: &mut M,
 ) -> CycleStats<T> {
-    let ts = T::of_f64(TS);
+    let ts = T::of_f64(timing.ts);
     let profile = *ctrl.profile();
     let mut x = plant.rest_state(T::zero());
     let (mut sv, mut sh) = (Kahan::default(), Kahan::default());
@@ -246,7 +253,7 @@ pub fn run<T: Real, M: Meter>(
     let settle = T::of_f64(HOLD_SETTLE);
     let blend = T::of_f64(BLEND);
     let hold = HOLD.map(|(p, d)| (T::of_f64(p), T::of_f64(d)));
-    for k in 0..MAX_TICKS {
+    for k in 0..timing.cycle_ticks {
         // k < 2^24: exact in f32, one int-to-float conversion.
         let t = ts * nalgebra::convert::<f32, T>(k as f32);
         let y = SVector::<T, 4>::new(x[0], x[1], x[2], x[3]);
@@ -305,7 +312,7 @@ pub fn run<T: Real, M: Meter>(
             }
         }
         let u = SVector::<T, 1>::new(out.u);
-        x = rk4_substeps(plant, &x, &u, ts, SUBSTEPS);
+        x = rk4_substeps(plant, &x, &u, ts, timing.substeps);
     }
     let rms = |s: Kahan<T>, n: u32| {
         if n == 0 { T::NAN } else { (s.value() / nalgebra::convert::<f32, T>(n as f32)).sqrt() }

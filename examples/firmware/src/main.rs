@@ -2,14 +2,20 @@
 //! `mps2-an386` with semihosting and `-icount shift=0`.
 //!
 //! It runs vd1 entirely on the target in f32: the plant (`ImmServo<f32>`) by RK4 at 0.1 ms, a
-//! controller every 0.5 ms, once per [`Policy`] of the image (cargo features: `tracker`, the
+//! controller every control period (0.5 ms for the default machine), once per [`Policy`] of
+//! the image (cargo features: `tracker`, the
 //! default, adds every_tick, warm and estimating; `constrained` adds constrained; the budgets
 //! are per image, see `scripts/firmware.sh`). With the feature `cycle` it then runs the
 //! injection cycle (`imm_core::control::CycleController20` on `imm_core::process::InjectionPlant`,
 //! `src/cycle.rs`) until the controller reports `Phase::Done`, as the policy `cycle`. Per policy it prints the velocity RMSE, the
 //! saturation and controller-failure counts and the instructions per controller tick (the
 //! update alone), then the cost of one RK4 plant step, one `flat_reference`, one Jacobian, the
-//! whole-run peak stack, and one `RESULT` line per policy.
+//! whole-run peak stack, one `RESULT` line per policy and the `MACHINE` line.
+//!
+//! Machine: the axis, the control period and the designs' settings come from the machine file
+//! named by `IMM_MACHINE` when the firmware is built (default `machines/default.toml`;
+//! build.rs writes them as the constants of the module `consts`, `src/machine.rs` builds the
+//! designs from them).
 //!
 //! Cost: under `-icount shift=0` QEMU advances virtual time 1 ns per guest instruction and the
 //! SysTick input clock is 25 MHz, so one SysTick tick is exactly 40 instructions. Every measured
@@ -27,18 +33,26 @@
 
 #[cfg(feature = "cycle")]
 mod cycle;
+mod machine;
 mod scenario;
 // Each image uses part of the adapters.
 #[cfg(any(feature = "tracker", feature = "constrained", feature = "cycle"))]
 #[cfg_attr(not(all(feature = "tracker", feature = "constrained")), allow(dead_code))]
 mod tracker;
 
+/// The machine (`MACHINE`, `MACHINE_NAME`, `MACHINE_HASH`) and its timing (`TIMING`), written
+/// by build.rs from the machine file.
+// The machine's values as its file writes them (the drive limit 3.14 V of eq. 3 is not pi).
+#[allow(clippy::approx_constant)]
+mod consts {
+    include!(concat!(env!("OUT_DIR"), "/machine.rs"));
+}
+use consts::{MACHINE, TIMING};
+
 /// The estimating, the constrained and the cycle design's constants, computed on the host by
-/// build.rs (f64 design, f32 values).
+/// build.rs (f64 design of the machine, f32 values).
 #[cfg(any(feature = "tracker", feature = "constrained", feature = "cycle"))]
 mod gains {
-    /// Control period the constants were designed for \[s\].
-    pub const DESIGN_TS: f64 = include!(concat!(env!("OUT_DIR"), "/design_ts.rs"));
     #[cfg(feature = "tracker")]
     include!(concat!(env!("OUT_DIR"), "/estimating_gains.rs"));
     #[cfg(feature = "constrained")]
@@ -51,7 +65,7 @@ use core::hint::black_box;
 use cortex_m::peripheral::{SYST, syst::SystClkSource};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::hprintln;
-use imm_core::{ImmParams, ImmServo, reference};
+use imm_core::{ImmServo, reference};
 use nalgebra::SVector;
 use scenario::{FrozenGain, Meter, RunStats, SLOTS, Slot, TickController};
 
@@ -118,11 +132,11 @@ const POLICIES: &[Policy] =
 #[cfg(not(any(feature = "tracker", feature = "constrained")))]
 const POLICIES: &[Policy] = &[Policy::FrozenGain];
 
-/// The robust tracker with the paper's default design and gain `policy`
+/// The robust tracker with the machine's paper design and gain `policy`
 /// (the adapter to the closed loop is in `src/tracker.rs`).
 #[cfg(feature = "tracker")]
 fn tracker(plant: &ImmServo<f32>, policy: imm_core::GainPolicy) -> imm_core::RobustTracker<f32> {
-    match tracker::tracker(plant, policy) {
+    match tracker::tracker(plant, &MACHINE, policy) {
         Ok(c) => c,
         Err(_) => {
             hprintln!("RobustTracker::new failed (design rejected)");
@@ -155,12 +169,8 @@ fn run_policy(
         }
         #[cfg(feature = "tracker")]
         Policy::Estimating => {
-            if gains::DESIGN_TS != scenario::TS {
-                hprintln!("estimating gains designed for another ts");
-                exit_with(CHECK_SETUP)
-            }
             let stored =
-                tracker::estimating_stored(plant, scenario::TS, &gains::GAIN, &gains::KALMAN_GAIN);
+                tracker::estimating_stored(plant, &MACHINE, &gains::GAIN, &gains::KALMAN_GAIN);
             let mut c = match stored {
                 Ok(c) => c,
                 Err(_) => {
@@ -172,11 +182,7 @@ fn run_policy(
         }
         #[cfg(feature = "constrained")]
         Policy::Constrained => {
-            if gains::DESIGN_TS != scenario::TS {
-                hprintln!("constrained cache designed for another ts");
-                exit_with(CHECK_SETUP)
-            }
-            let stored = tracker::constrained_stored(plant, scenario::TS, &gains::CONSTRAINED);
+            let stored = tracker::constrained_stored(plant, &MACHINE, &gains::CONSTRAINED);
             let mut c = match stored {
                 Ok(c) => tracker::Constrained::new(c, profile),
                 Err(_) => {
@@ -207,7 +213,7 @@ fn run_with(
     ctrl: &mut dyn TickController<f32>,
     meter: &mut SysTickMeter,
 ) -> RunStats<f32> {
-    scenario::run(plant, profile, ctrl, meter)
+    scenario::run(plant, profile, ctrl, &TIMING, meter)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -320,7 +326,7 @@ const CHECK_END_POSITION: u32 = 1 << 2;
 const CHECK_CONTROLLER_FAIL: u32 = 1 << 3;
 /// Plant or controller setup failed.
 const CHECK_SETUP: u32 = 1 << 4;
-/// The injection cycle did not reach `Phase::Done` within `cycle::MAX_TICKS`.
+/// The injection cycle did not reach `Phase::Done` within `TIMING.cycle_ticks` (3 s).
 #[cfg(feature = "cycle")]
 const CHECK_CYCLE_DONE: u32 = 1 << 5;
 
@@ -392,14 +398,14 @@ fn main() -> ! {
     hprintln!(
         "scenario: RK4 h = {} s, controller period {} s ({} substeps), {} ticks",
         scenario::H,
-        scenario::TS,
-        scenario::SUBSTEPS,
-        scenario::TICKS
+        consts::TS,
+        consts::SUBSTEPS,
+        consts::TICKS
     );
 
     // black_box: the parameters and the profile are data read from RAM in the measured code,
     // as in a drive whose parameters are configured at run time, not constants folded into it.
-    let plant = match ImmServo::new(black_box(ImmParams::<f32>::default())) {
+    let plant = match ImmServo::new(black_box(MACHINE.params::<f32>())) {
         Ok(p) => black_box(p),
         Err(_) => exit_with(CHECK_SETUP),
     };
@@ -510,8 +516,25 @@ fn main() -> ! {
         );
     }
     hprintln!("STACK peak_bytes={}", peak);
+    print_machine();
     hprintln!("imm-firmware: done, check mask = {:#x}", fail);
     exit_with(fail)
+}
+
+/// Prints the machine the firmware was built for: its file and the `MACHINE` line (hash of
+/// the file, control period, name) that scripts/firmware.sh compares with the host
+/// reference's. After the runs and not inlined into `main`: an instruction executed before a
+/// run shifts the phase of the SysTick samples against the measured calls (see
+/// `SysTickMeter`), and with it the last digits of the averaged instruction counts.
+#[inline(never)]
+fn print_machine() {
+    hprintln!("machine: {} ({})", consts::MACHINE_NAME, consts::MACHINE_FILE);
+    hprintln!(
+        "MACHINE hash={:016x} ts={} name={}",
+        consts::MACHINE_HASH,
+        TIMING.ts,
+        consts::MACHINE_NAME
+    );
 }
 
 /// Internal sanity checks of one run (the host comparison is the script's).
@@ -537,11 +560,7 @@ fn check(s: &RunStats<f32>) -> u32 {
 /// instructions per tick x 1000 and the worst tick's instructions.
 #[cfg(feature = "cycle")]
 fn run_cycle(ovh: u64) -> (cycle::CycleStats<f32>, u64, u64) {
-    if gains::DESIGN_TS != scenario::TS {
-        hprintln!("cycle constants designed for another ts");
-        exit_with(CHECK_SETUP)
-    }
-    let stored = cycle::stored::<f32>(scenario::TS, &gains::CYCLE_FILL, &gains::CYCLE_HOLD_GAIN);
+    let stored = cycle::stored::<f32>(&MACHINE, &gains::CYCLE_FILL, &gains::CYCLE_HOLD_GAIN);
     let mut c = match stored {
         Ok(c) => c,
         Err(_) => {
@@ -549,7 +568,7 @@ fn run_cycle(ovh: u64) -> (cycle::CycleStats<f32>, u64, u64) {
             exit_with(CHECK_SETUP)
         }
     };
-    let Some(plant) = cycle::plant::<f32>() else {
+    let Some(plant) = cycle::plant::<f32>(&MACHINE) else {
         hprintln!("injection plant rejected");
         exit_with(CHECK_SETUP)
     };
@@ -602,7 +621,7 @@ fn cycle_loop(
     plant: &imm_core::InjectionPlant<f32>,
     meter: &mut SysTickMeter,
 ) -> cycle::CycleStats<f32> {
-    cycle::run(c, plant, meter)
+    cycle::run(c, plant, &TIMING, meter)
 }
 
 /// Internal sanity checks of the cycle: the fill velocity and switchover targets, the

@@ -2,10 +2,12 @@
 //! program `examples/firmware_reference.rs` (f64 and f32, included there with `#[path]`), so that
 //! both run the same plant, law, timing and metrics, generically over `T: Real`.
 //!
-//! Scenario: plant `ImmServo` with the default parameters, integrated by RK4 at `H` = 0.1 ms;
-//! controller period `TS` = 0.5 ms (`SUBSTEPS` = 5 RK4 steps per tick, zero-order hold);
-//! `TICKS` = 3640 ticks (0 .. 1.82 s of vd1). The plant starts on the reference at rest,
-//! `x(0) = x_d(0)`. At tick k (t = k TS) the controller sees the exact state (no noise) and the
+//! Scenario: plant `ImmServo` with the machine's parameters (`src/machine.rs`; the default
+//! machine: docs/model.md section 2), integrated by RK4 at `H` = 0.1 ms; the machine's
+//! controller period `ts` ([`Timing`]: 0.5 ms for the default machine, 5 RK4 steps per tick,
+//! zero-order hold) for the ticks of 0 .. [`RUN_TIME`] = 1.82 s of vd1 (3640 at
+//! 0.5 ms). The plant starts on the reference at rest,
+//! `x(0) = x_d(0)`. At tick k (t = k ts) the controller sees the exact state (no noise) and the
 //! flat reference of vd1 at t; the velocity error `x4 - x4_d` is sampled there, before the update.
 //!
 //! This file is `no_std`-clean (only `core`, `nalgebra`, `imm_core`) and must stay so.
@@ -21,16 +23,53 @@ use nalgebra::{SMatrix, SVector};
 
 /// RK4 step of the plant \[s\].
 pub const H: f64 = 1e-4;
-/// RK4 steps per controller period.
-pub const SUBSTEPS: u32 = 5;
-/// Controller period \[s\] (`SUBSTEPS * H`).
-pub const TS: f64 = 5e-4;
-/// Controller ticks of the run (0 .. 1.82 s; vd1 lasts 1.8207 s).
-pub const TICKS: u32 = 3640;
+/// Length of the vd1 run \[s\] (vd1 lasts 1.8207 s).
+pub const RUN_TIME: f64 = 1.82;
+/// Longest run of the injection cycle \[s\] (`src/cycle.rs`; the plate cycle is done after
+/// about 1.6 s).
+pub const CYCLE_TIME: f64 = 3.0;
+/// Relative tolerance of "the control period is a whole number of RK4 steps `H`": decimal
+/// periods such as 5e-4 are not exact binary multiples of 1e-4; 1e-9 is far above that
+/// rounding (1e-16) and far below any period a machine file would mean.
+pub const PERIOD_TOL: f64 = 1e-9;
+
+/// The timing of the closed loops at one control period.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Timing {
+    /// Controller period \[s\] (`substeps * H`).
+    pub ts: f64,
+    /// RK4 steps of `H` per controller period.
+    pub substeps: u32,
+    /// Controller ticks of the vd1 run (0 .. [`RUN_TIME`], rounded to the nearest tick).
+    pub ticks: u32,
+    /// Controller ticks of the injection cycle at most ([`CYCLE_TIME`], rounded likewise).
+    pub cycle_ticks: u32,
+}
+
+impl Timing {
+    /// The timing at the control period `ts` \[s\]; `None` unless `ts` is finite and a whole
+    /// number (1 ..= 1000) of RK4 steps `H` to [`PERIOD_TOL`] relative.
+    pub fn for_period(ts: f64) -> Option<Self> {
+        if !(0.5 * H..=1000.5 * H).contains(&ts) {
+            return None;
+        }
+        // ts / H in [0.5, 1000.5]: `as` truncates, + 0.5 rounds (no f64::round in no_std).
+        let substeps = (ts / H + 0.5) as u32;
+        let err = ts - substeps as f64 * H;
+        if !(err <= PERIOD_TOL * ts && -err <= PERIOD_TOL * ts) {
+            return None;
+        }
+        let ticks = (RUN_TIME / ts + 0.5) as u32;
+        let cycle_ticks = (CYCLE_TIME / ts + 0.5) as u32;
+        Some(Self { ts, substeps, ticks, cycle_ticks })
+    }
+}
 
 /// FROZEN-GAIN BASELINE (stand-in until `imm_core::control::RobustTracker` exists): the SI gain
 /// of the default design at 100 mm/s, docs/model.md section 6 (`Qs = diag(0.01, 0.1, 1, 100)`,
-/// `r = 0.1`, `rho = 15`): `[V/(rad/s), V/Pa, V/m, V/(m/s)]`. Constant over the whole run.
+/// `r = 0.1`, `rho = 15`): `[V/(rad/s), V/Pa, V/m, V/(m/s)]`. Constant over the whole run and
+/// the same for every machine (the baseline of the instruction counts; it is not redesigned
+/// for a machine's parameters, the real controllers are).
 pub const FROZEN_GAIN_SI: [f64; 4] = [0.0475, 2.30e-5, 30.0, 174.0];
 
 /// What one controller tick returns: the command applied to the plant and its status.
@@ -207,22 +246,24 @@ pub struct RunStats<T> {
     pub xd_end: SVector<T, 4>,
 }
 
-/// The vd1 closed loop: `TICKS` controller ticks, `SUBSTEPS` RK4 steps of `H` each per tick.
+/// The vd1 closed loop: `timing.ticks` controller ticks, `timing.substeps` RK4 steps of `H`
+/// each per tick.
 pub fn run<T: Real, C: TickController<T> + ?Sized, M: Meter>(
     plant: &ImmServo<T>,
     profile: &VelocityProfile<T>,
     ctrl: &mut C,
+    timing: &Timing,
     meter: &mut M,
 ) -> RunStats<T> {
     let h = T::of_f64(H);
-    let ts = T::of_f64(TS);
+    let ts = T::of_f64(timing.ts);
     let mut x = plant.flat_reference(&profile.sample(T::zero())).x;
     let mut u_prev = SVector::<T, 1>::zeros();
     let (mut sv, mut sy, mut sp) = (Kahan::default(), Kahan::default(), Kahan::default());
     let mut max_ev = T::zero();
     let (mut sat, mut fail, mut nonfinite) = (0u32, 0u32, 0u32);
     let mut xd = x;
-    for k in 0..TICKS {
+    for k in 0..timing.ticks {
         // k < 2^24: exact in f32, so this is one int-to-float conversion, no f64 on the target.
         let t = ts * nalgebra::convert::<f32, T>(k as f32);
         let s = meter.measure(Slot::Sample, || profile.sample(black_box(t)));
@@ -251,14 +292,14 @@ pub fn run<T: Real, C: TickController<T> + ?Sized, M: Meter>(
         fail += u32::from(out.failed);
         xd = r.x;
         let u = SVector::<T, 1>::new(out.u);
-        for _ in 0..SUBSTEPS {
+        for _ in 0..timing.substeps {
             x = meter.measure(Slot::Rk4, || rk4_step(plant, &black_box(x), &u, h));
         }
         u_prev = u;
     }
-    let n = nalgebra::convert::<f32, T>(TICKS as f32);
+    let n = nalgebra::convert::<f32, T>(timing.ticks as f32);
     RunStats {
-        ticks: TICKS,
+        ticks: timing.ticks,
         rmse_v: (sv.value() / n).sqrt(),
         rmse_y: (sy.value() / n).sqrt(),
         rmse_p: (sp.value() / n).sqrt(),

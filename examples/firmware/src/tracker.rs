@@ -4,12 +4,12 @@
 //! Firmware: cargo feature `tracker`. Host (`examples/firmware_reference.rs`): included with
 //! `#[path = "firmware/src/tracker.rs"] mod tracker;` once `imm_core::control` is final.
 
+use crate::machine::Machine;
 use crate::scenario::{TickController, TickOutput};
 use imm_core::control::{ConstrainedCache, DEFAULT_HORIZON, Saturation, Solve};
 use imm_core::{
-    ConstrainedDesign, ConstrainedTracker20, Design, DesignError, EstimatingDesign,
-    EstimatingTracker, FlatReference, FlatSample, GainPolicy, ImmParams, ImmServo, Real,
-    RobustTracker, VelocityProfile,
+    ConstrainedTracker20, DesignError, EstimatingTracker, FlatReference, FlatSample, GainPolicy,
+    ImmServo, Real, RobustTracker, VelocityProfile,
 };
 use nalgebra::{SMatrix, SVector};
 
@@ -44,27 +44,31 @@ impl<T: Real> TickController<T> for EstimatingTracker<T> {
     }
 }
 
-/// The estimating design at the firmware's control period `ts` \[s\], designed in f64 (on
-/// the host; the firmware uses the same design from constants, see [`estimating_stored`]).
+/// The estimating design of machine `m` (`Machine::estimating_design`), designed in f64 on
+/// the machine's f64 axis (on the host, as build.rs designs the firmware's constants; the
+/// firmware uses the same design from constants, see [`estimating_stored`]) and run on `plant`.
 ///
 /// # Errors
 /// [`DesignError`] if the design is rejected.
 #[allow(dead_code)] // the firmware builds from the stored gains instead
 pub fn estimating<T: Real>(
     plant: &ImmServo<T>,
-    ts: f64,
+    m: &Machine,
 ) -> Result<EstimatingTracker<T>, DesignError> {
-    let model =
-        ImmServo::new(plant.params().cast::<f64>()).map_err(|_| DesignError::DesignPoint)?;
-    let d = EstimatingTracker::new(model, EstimatingDesign::with_period(ts))?;
+    let d = estimating_f64(m)?;
     let gain = d.gain().map(T::of_f64);
     let kalman = d.observer().gain().map(T::of_f64);
-    EstimatingTracker::with_gains(
-        *plant,
-        EstimatingDesign::with_period(T::of_f64(ts)),
-        gain,
-        kalman,
-    )
+    EstimatingTracker::with_gains(*plant, m.estimating_design::<T>(), gain, kalman)
+}
+
+/// The estimating tracker of machine `m` designed in f64 (the source of the stored gains).
+///
+/// # Errors
+/// [`DesignError`] if the design is rejected (`DesignError::DesignPoint` for the axis).
+#[allow(dead_code)] // the firmware builds from the stored gains instead
+pub fn estimating_f64(m: &Machine) -> Result<EstimatingTracker<f64>, DesignError> {
+    let model = ImmServo::new(m.plant).map_err(|_| DesignError::DesignPoint)?;
+    EstimatingTracker::new(model, m.estimating_design::<f64>())
 }
 
 /// The estimating tracker from gains designed offline (`GAIN`, `KALMAN_GAIN` in f32, written
@@ -75,33 +79,28 @@ pub fn estimating<T: Real>(
 #[allow(dead_code)] // the host reference designs with `estimating` instead
 pub fn estimating_stored<T: Real>(
     plant: &ImmServo<T>,
-    ts: f64,
+    m: &Machine,
     gain: &[f32; 4],
     kalman: &[[f32; 4]; 5],
 ) -> Result<EstimatingTracker<T>, DesignError> {
     let c = |v: f32| T::of_f64(f64::from(v));
     let gain = nalgebra::SMatrix::<T, 1, 4>::from_fn(|_, j| c(gain[j]));
     let kalman = nalgebra::SMatrix::<T, 5, 4>::from_fn(|i, j| c(kalman[i][j]));
-    EstimatingTracker::with_gains(
-        *plant,
-        EstimatingDesign::with_period(T::of_f64(ts)),
-        gain,
-        kalman,
-    )
+    EstimatingTracker::with_gains(*plant, m.estimating_design::<T>(), gain, kalman)
 }
 
-/// The controller with the paper's default design (docs/model.md section 6) and gain `policy`,
-/// on the same model as the simulated plant (no model mismatch in this scenario).
+/// The controller with machine `m`'s paper design (`Machine::paper_design`; the default
+/// machine: docs/model.md section 6) and gain `policy`, on the same model as the simulated
+/// plant (no model mismatch in this scenario).
 ///
 /// # Errors
 /// [`DesignError`] if the design is rejected.
 pub fn tracker<T: Real>(
     plant: &ImmServo<T>,
+    m: &Machine,
     policy: GainPolicy,
 ) -> Result<RobustTracker<T>, DesignError> {
-    let mut design = Design::<T>::paper_default();
-    design.policy = policy;
-    RobustTracker::new(*plant, design)
+    RobustTracker::new(*plant, m.paper_design::<T>(policy))
 }
 
 /// The constrained tracker (`ConstrainedTracker20`: model-predictive control over 20 ticks,
@@ -157,39 +156,41 @@ impl<T: Real> TickController<T> for Constrained<'_, T> {
     }
 }
 
-/// The constrained design of the firmware at the control period `ts` \[s\]: the default
-/// (`ConstrainedDesign::with_period`: no pressure limit, 10 ADMM iterations at most, the plan
-/// engaged when the LQR move would be clipped, equilibrium start, mass estimate).
-pub fn constrained_design<T: Real>(ts: T) -> ConstrainedDesign<T> {
-    ConstrainedDesign { ..ConstrainedDesign::with_period(ts) }
-}
-
-/// The constrained tracker at the firmware's control period `ts` \[s\], designed in f64 on
-/// the model with the parameters `design` (the LQR terminal cost, the ADMM cache and the
-/// Kalman filter, on the host) and converted to `T` (`ConstrainedCache::convert`) as the
-/// firmware's build.rs does for its constants. The f64 parameters are passed rather than
-/// taken from `plant`: an f32 plant's parameters are rounded to f32, and a design on them
-/// differs in the last digits from the firmware's (build.rs designs on the f64 defaults).
+/// The constrained tracker of machine `m` (`Machine::constrained_design`), designed in f64
+/// on the machine's f64 axis (the LQR terminal cost, the ADMM cache and the Kalman filter,
+/// on the host) and converted to `T` (`ConstrainedCache::convert`) as the firmware's build.rs
+/// does for its constants, run on `plant`. The design is made on the machine's f64
+/// parameters, not on `plant`'s: an f32 plant's parameters are rounded to f32, and a design
+/// on them differs in the last digits from the firmware's.
 ///
 /// # Errors
 /// [`DesignError`] if the design is rejected.
 #[allow(dead_code)] // the firmware builds from the stored constants instead
 pub fn constrained<T: Real>(
     plant: &ImmServo<T>,
-    design: ImmParams<f64>,
-    ts: f64,
+    m: &Machine,
 ) -> Result<ConstrainedTracker20<T>, DesignError> {
-    let model = ImmServo::new(design).map_err(|_| DesignError::DesignPoint)?;
-    let d = ConstrainedTracker20::new(model, constrained_design(ts))?;
+    let d = constrained_f64(m)?;
     let kalman = d.observer().load_observer().gain().map(T::of_f64);
     let transition = d.observer().transition().map(|p| p.map(T::of_f64));
     ConstrainedTracker20::with_cache(
         *plant,
-        constrained_design(T::of_f64(ts)),
+        m.constrained_design::<T>(),
         d.cache().convert::<T>(),
         kalman,
         transition,
     )
+}
+
+/// The constrained tracker of machine `m` designed in f64 (the source of the stored
+/// constants).
+///
+/// # Errors
+/// [`DesignError`] if the design is rejected (`DesignError::DesignPoint` for the axis).
+#[allow(dead_code)] // the firmware builds from the stored constants instead
+pub fn constrained_f64(m: &Machine) -> Result<ConstrainedTracker20<f64>, DesignError> {
+    let model = ImmServo::new(m.plant).map_err(|_| DesignError::DesignPoint)?;
+    ConstrainedTracker20::new(model, m.constrained_design::<f64>())
 }
 
 /// The constants of the constrained design in f32, as the firmware stores them (written by
@@ -223,7 +224,7 @@ pub struct ConstrainedConstants {
 #[allow(dead_code)] // the host reference designs with `constrained` instead
 pub fn constrained_stored<T: Real>(
     plant: &ImmServo<T>,
-    ts: f64,
+    m: &Machine,
     k: &ConstrainedConstants,
 ) -> Result<ConstrainedTracker20<T>, DesignError> {
     let c = |v: f32| T::of_f64(f64::from(v));
@@ -236,11 +237,5 @@ pub fn constrained_stored<T: Real>(
     };
     let kalman = SMatrix::<T, 5, 4>::from_fn(|i, j| c(k.kalman[i][j]));
     let transition = k.transition.map(|p| SMatrix::<T, 5, 5>::from_fn(|i, j| c(p[i][j])));
-    ConstrainedTracker20::with_cache(
-        *plant,
-        constrained_design(T::of_f64(ts)),
-        cache,
-        kalman,
-        transition,
-    )
+    ConstrainedTracker20::with_cache(*plant, m.constrained_design::<T>(), cache, kalman, transition)
 }
