@@ -43,6 +43,24 @@
 #define IMM_DESIGN_GAIN 4
 
 /*
+ Design: the injection cycle (`CycleController20`: filling over stroke with the robust
+ design's tracker, switchover, holding pressure; `ImmCycleConfig`), set up by
+ `imm_init_cycle` or `imm_init_cycle_stored`.
+ */
+#define IMM_DESIGN_CYCLE 5
+
+/*
+ Largest number of holding-pressure stages (`imm_core::reference::MAX_HOLD_STAGES`).
+ */
+#define IMM_MAX_HOLD_STAGES 8
+
+/*
+ States of the injection plant (`imm_injection_plant_step`): x1..x4 of the axis (rad/s, Pa,
+ m, m/s), the melt pressure p_m \[Pa\] and the volume in the cavity v_f \[m^3\].
+ */
+#define IMM_INJECTION_PLANT_STATES 6
+
+/*
  Horizon of the robust design's plan \[ticks\] (`ImmRobustDesign::k`, `inv_quu`).
  */
 #define IMM_ROBUST_HORIZON 20
@@ -139,6 +157,21 @@
  `ImmOutput::phase` of the axis designs, which have no phases.
  */
 #define IMM_PHASE_NONE 0
+
+/*
+ `ImmOutput::phase` of the cycle: filling (velocity stages over stroke).
+ */
+#define IMM_PHASE_FILL 1
+
+/*
+ `ImmOutput::phase` of the cycle: holding pressure after the switchover.
+ */
+#define IMM_PHASE_HOLD 2
+
+/*
+ `ImmOutput::phase` of the cycle: the holding profile is over (the last pressure is held).
+ */
+#define IMM_PHASE_DONE 3
 
 /*
  The result of every function that can fail.
@@ -404,6 +437,79 @@ typedef enum ImmField {
    `ImmRobustDesign::transition` (not finite with the mass estimate).
    */
   IMM_FIELD_ROBUST_TRANSITION,
+  /*
+   `ImmCycleConfig::process.a_s`.
+   */
+  IMM_FIELD_CYCLE_A_S,
+  /*
+   `ImmCycleConfig::process.v_s0`.
+   */
+  IMM_FIELD_CYCLE_V_S0,
+  /*
+   `ImmCycleConfig::process.beta_m`.
+   */
+  IMM_FIELD_CYCLE_BETA_M,
+  /*
+   `ImmCycleConfig::process.v_c`.
+   */
+  IMM_FIELD_CYCLE_V_C,
+  /*
+   `ImmCycleConfig::process.r0`.
+   */
+  IMM_FIELD_CYCLE_R0,
+  /*
+   `ImmCycleConfig::process.r1`.
+   */
+  IMM_FIELD_CYCLE_R1,
+  /*
+   `ImmCycleConfig::process.knee`.
+   */
+  IMM_FIELD_CYCLE_KNEE,
+  /*
+   `ImmCycleConfig::process.v_s0` / `a_s`: no melt left before the switchover stroke (or
+   `plant_y_max` for the plant functions).
+   */
+  IMM_FIELD_CYCLE_ANTECHAMBER,
+  /*
+   `ImmCycleConfig::n_stages`.
+   */
+  IMM_FIELD_CYCLE_N_STAGES,
+  /*
+   `ImmCycleConfig::stages`.
+   */
+  IMM_FIELD_CYCLE_STAGES,
+  /*
+   `ImmCycleConfig::blend`.
+   */
+  IMM_FIELD_CYCLE_BLEND,
+  /*
+   `ImmCycleConfig::switchover_*` (none set, or one not finite and > 0).
+   */
+  IMM_FIELD_CYCLE_SWITCHOVER,
+  /*
+   `ImmCycleConfig::n_hold`.
+   */
+  IMM_FIELD_CYCLE_N_HOLD,
+  /*
+   `ImmCycleConfig::hold` (a pressure or duration).
+   */
+  IMM_FIELD_CYCLE_HOLD,
+  /*
+   `ImmCycleConfig::hold_blend`.
+   */
+  IMM_FIELD_CYCLE_HOLD_BLEND,
+  /*
+   `ImmCycleConfig::stroke_delta`.
+   */
+  IMM_FIELD_CYCLE_STROKE_DELTA,
+  /*
+   `ImmCycleConfig::plant_y_max` (plant functions).
+   */
+  IMM_FIELD_CYCLE_PLANT_Y_MAX,
+  /*
+   `ImmCycleDesign::hold_gain` (not finite, or not stabilising the pressure loop's model).
+   */
+  IMM_FIELD_CYCLE_HOLD_GAIN,
 } ImmField;
 
 #if defined(IMM_TARGET_NONE)
@@ -555,6 +661,112 @@ typedef struct ImmConfig {
 } ImmConfig;
 
 /*
+ The melt and cavity model of the injection cycle (`imm_core::process::ProcessParams`).
+ */
+typedef struct ImmProcess {
+  /*
+   Screw cross-section A_s \[m^2\] (> 0).
+   */
+  imm_real a_s;
+  /*
+   Antechamber volume at y = 0, V_s0 \[m^3\] (> 0).
+   */
+  imm_real v_s0;
+  /*
+   Bulk modulus of the melt beta_m \[Pa\] (> 0).
+   */
+  imm_real beta_m;
+  /*
+   Cavity volume V_c \[m^3\] (> 0).
+   */
+  imm_real v_c;
+  /*
+   Flow resistance of nozzle, sprue and gate R0 \[Pa s/m^3\] (> 0).
+   */
+  imm_real r0;
+  /*
+   Flow resistance of the full cavity R1 \[Pa s/m^3\] (>= 0).
+   */
+  imm_real r1;
+  /*
+   Half-width of the full-cavity knee, a fraction of `v_c` (in (0, 1)).
+   */
+  imm_real knee;
+} ImmProcess;
+
+/*
+ One holding-pressure stage.
+ */
+typedef struct ImmHoldStage {
+  /*
+   Hydraulic pressure \[Pa\] (finite, >= 0).
+   */
+  imm_real pressure;
+  /*
+   Duration \[s\] (finite, >= `hold_blend`).
+   */
+  imm_real duration;
+} ImmHoldStage;
+
+/*
+ The injection cycle (`IMM_DESIGN_CYCLE`): the process model, the filling velocity stages
+ over stroke, the switchover and the holding-pressure profile (the `[process]` and `[cycle]`
+ of a scenario). The axis, its drive limits, `ts`, the sensors and the fill's pressure limit
+ are the `ImmConfig`'s (cycles run with `plant.fl = 0`: the melt is the load). Every bit
+ pattern is valid; `imm_cycle_config_default` gives the plate cycle of the Rust firmware.
+ */
+typedef struct ImmCycleConfig {
+  /*
+   The controller's process model (and the simulated one of the plant functions).
+   */
+  struct ImmProcess process;
+  /*
+   Filling stages in use (1..=`IMM_MAX_STAGES`).
+   */
+  uint32_t n_stages;
+  /*
+   Blend between filling stages \[s\] (> 0).
+   */
+  imm_real blend;
+  /*
+   Filling velocity stages (the profile over its own time, not brought to rest).
+   */
+  struct ImmStage stages[8];
+  /*
+   Switchover at this stroke \[m\] (0: not used).
+   */
+  imm_real switchover_stroke;
+  /*
+   Switchover at this hydraulic pressure \[Pa\] (0: not used).
+   */
+  imm_real switchover_pressure;
+  /*
+   Switchover at this time since the start \[s\] (0: not used).
+   */
+  imm_real switchover_time;
+  /*
+   Holding stages in use (1..=`IMM_MAX_HOLD_STAGES`).
+   */
+  uint32_t n_hold;
+  /*
+   Blend between holding stages \[s\] (> 0).
+   */
+  imm_real hold_blend;
+  /*
+   Holding-pressure stages over the time since the switchover.
+   */
+  struct ImmHoldStage hold[8];
+  /*
+   Half-width of the stroke clock's window \[m\] (> 0).
+   */
+  imm_real stroke_delta;
+  /*
+   Stroke up to which the simulated melt model is valid \[m\] (plant functions only).
+   */
+  imm_real plant_y_max;
+} ImmCycleConfig;
+
+/*
  The robust design (`IMM_DESIGN_ROBUST`, `ConstrainedTracker20`) as constants designed
  offline (`imm-sim design MACHINE --emit c` writes `IMM_ROBUST_DESIGN`), for
  [`imm_init_robust_stored`]: the ADMM cache, the Kalman gain, the mass estimate's transition
@@ -692,6 +904,22 @@ typedef struct ImmRobustDesign {
 } ImmRobustDesign;
 
 /*
+ The cycle's constants designed offline (`imm-sim design MACHINE --emit c` writes
+ `IMM_CYCLE_DESIGN`), for [`imm_init_cycle_stored`]: the filling tracker's (designed on the
+ axis with `FL = 0`) and the holding-pressure loop's gain.
+ */
+typedef struct ImmCycleDesign {
+  /*
+   The filling tracker (the robust design of the axis with `FL = 0`).
+   */
+  struct ImmRobustDesign fill;
+  /*
+   The pressure loop's gain \[V/(rad/s), V/Pa, V/(Pa s)\] (`PressureLoop::gain`).
+   */
+  imm_real hold_gain[3];
+} ImmCycleDesign;
+
+/*
  What one `imm_tick` returns.
  */
 typedef struct ImmOutput {
@@ -708,7 +936,9 @@ typedef struct ImmOutput {
    */
   imm_real u_unsat;
   /*
-   The reference state x_d at this tick (rad/s, Pa, m, m/s).
+   The reference state x_d at this tick (rad/s, Pa, m, m/s). The cycle: `{0, p_hold, 0, 0}`
+   with `p_hold` the holding-pressure reference \[Pa\] while holding (0 while filling);
+   its `u_ff` is 0 and `u_unsat` is `u`.
    */
   imm_real x_ref[4];
   /*
@@ -716,7 +946,8 @@ typedef struct ImmOutput {
    */
   uint32_t status;
   /*
-   `IMM_PHASE_*` (always `IMM_PHASE_NONE` for the axis designs).
+   `IMM_PHASE_*` (`IMM_PHASE_NONE` for the axis designs; the cycle: `IMM_PHASE_FILL`,
+   `IMM_PHASE_HOLD`, `IMM_PHASE_DONE`).
    */
   uint32_t phase;
 } ImmOutput;
@@ -751,6 +982,97 @@ const char *imm_version(void);
  `cfg` is null or points to writable memory for one `ImmConfig`.
  */
 enum ImmStatus imm_config_default(struct ImmConfig *cfg);
+
+/*
+ Fills `*cycle_cfg` with the Rust firmware's plate cycle (see `ImmCycleConfig`): the default
+ process model (`ProcessParams::default`), filling 60 mm/s over 40 mm then 30 mm/s over
+ 25 mm (30 ms blends), switchover at 62 mm stroke, 3 MPa held for 0.5 s (30 ms blend), the
+ stroke window 0.05 mm, the simulated melt valid up to 84 mm.
+
+ # Safety
+ `cycle_cfg` is null or points to writable memory for one `ImmCycleConfig`.
+ */
+enum ImmStatus imm_cycle_config_default(struct ImmCycleConfig *cycle_cfg);
+
+/*
+ Validates `*cfg` (`design = IMM_DESIGN_CYCLE`; the axis, drive limits, `ts`, sensors and
+ the fill's pressure limit `p_max`) and `*cycle_cfg`, designs the injection cycle on the
+ target (`CycleController20::new`: the filling tracker as the robust design of `imm_init`
+ with `reanchor_position = false`, the holding-pressure loop's DARE with the default
+ weights) and places it in `mem`. `bad_field`, the status and `mem` as for `imm_init`.
+
+ # Safety
+ As `imm_init`; `cycle_cfg` is null or points to one readable `ImmCycleConfig`.
+ */
+enum ImmStatus imm_init_cycle(void *mem,
+                              uintptr_t len,
+                              const struct ImmConfig *cfg,
+                              const struct ImmCycleConfig *cycle_cfg,
+                              int32_t *bad_field);
+
+/*
+ As [`imm_init_cycle`], from constants designed offline (`IMM_CYCLE_DESIGN` of `imm-sim
+ design MACHINE --emit c`): the filling tracker from `design->fill` (checked as by
+ `imm_init_robust_stored`) and the pressure loop from `design->hold_gain`
+ (`PressureLoop::with_gains`: the gain must make the loop's design model stable, else
+ `IMM_FIELD_CYCLE_HOLD_GAIN`). No Riccati equation is solved.
+
+ # Safety
+ As `imm_init_cycle`; `design` is null or points to one readable `ImmCycleDesign`.
+ */
+enum ImmStatus imm_init_cycle_stored(void *mem,
+                                     uintptr_t len,
+                                     const struct ImmConfig *cfg,
+                                     const struct ImmCycleConfig *cycle_cfg,
+                                     const struct ImmCycleDesign *design,
+                                     int32_t *bad_field);
+
+/*
+ The number of states of the injection plant: `IMM_INJECTION_PLANT_STATES` (6).
+ */
+uintptr_t imm_injection_plant_state_len(void);
+
+/*
+ The injection plant at rest at the screw position `y` \[m\] with an empty cavity and no
+ melt pressure (`InjectionPlant::rest_state`: x2 = FL/A1, the pump speed that replaces the
+ leakage): writes `state[0..6]`. `n_state` must be `imm_injection_plant_state_len()`.
+
+ # Errors
+ `IMM_INVALID_FIELD` for an invalid plant or process (the field is not reported),
+ `IMM_INVALID_ARGUMENT` for a non-finite `y` or a wrong `n_state`.
+
+ # Safety
+ `cfg`, `cycle_cfg` are null or point to one readable struct each; `state` is null or
+ points to `n_state` writable `imm_real`.
+ */
+enum ImmStatus imm_injection_plant_rest_state(const struct ImmConfig *cfg,
+                                              const struct ImmCycleConfig *cycle_cfg,
+                                              imm_real y,
+                                              imm_real *state,
+                                              uintptr_t n_state);
+
+/*
+ Advances the injection plant of `cfg` (axis, model eq. 7) and `cycle_cfg` (melt and
+ cavity, `imm_core::process::InjectionPlant`) from `state[0..6]` (x1..x4, p_m, v_f; updated
+ in place) by `substeps` classical RK4 steps of `h` \[s\] with the command `u` \[V\] held:
+ the library's own integrator (`imm_core::rk4_step`, 4th order). The Rust firmware's cycle
+ steps `rk4_substeps(plant, x, u, ts, 5)`, i.e. `h = ts / 5` computed in `imm_real`.
+
+ # Errors
+ As `imm_plant_step`; `IMM_INVALID_ARGUMENT` also for `n_state` other than 6. `state` is
+ unchanged on error.
+
+ # Safety
+ `cfg`, `cycle_cfg` are null or point to one readable struct each; `state` is null or
+ points to `n_state` readable and writable `imm_real`.
+ */
+enum ImmStatus imm_injection_plant_step(const struct ImmConfig *cfg,
+                                        const struct ImmCycleConfig *cycle_cfg,
+                                        imm_real *state,
+                                        uintptr_t n_state,
+                                        imm_real u,
+                                        imm_real h,
+                                        uint32_t substeps);
 
 /*
  Validates `*cfg`, designs the controller and places it in `mem` (`len` bytes, aligned to

@@ -25,12 +25,16 @@
 use core::ffi::{c_char, c_void};
 use core::mem::{align_of, size_of};
 use imm_core::control::{
-    ConstrainedCache, ConstrainedDesign, ConstrainedTracker20, DEFAULT_HORIZON, Design,
-    DesignError, Engagement, Fallback, GainPolicy, GainSource, RobustTracker, Saturation, Solve,
+    ConstrainedCache, ConstrainedDesign, ConstrainedStatus, ConstrainedTracker20,
+    CycleController20, CycleDesign, CycleError, DEFAULT_HORIZON, DEFAULT_STROKE_DELTA, Design,
+    DesignError, Engagement, Fallback, GainPolicy, GainSource, HoldDesign, Phase, PressureLoop,
+    RobustTracker, Saturation, Solve, SwitchoverDesign,
 };
 use imm_core::estimate::{KalmanDesign, MassDesign};
 use imm_core::plant::{ImmParams, ImmServo, ParameterError};
+use imm_core::process::{InjectionPlant, MeltModel, ProcessError, ProcessParams};
 use imm_core::reference::{self, MAX_STAGES, ProfileError, Stage, VelocityProfile};
+use imm_core::reference::{HoldError, MAX_HOLD_STAGES};
 use imm_core::{Real, rk4_step};
 use nalgebra::{SMatrix, SVector, Vector1};
 
@@ -58,6 +62,17 @@ pub const IMM_DESIGN_ROBUST: u32 = 3;
 /// flat feedforward `u_d`, reference state `x_d` of the nominal plant (docs/model.md section
 /// 4); nothing is designed or solved. All four states measured.
 pub const IMM_DESIGN_GAIN: u32 = 4;
+/// Design: the injection cycle (`CycleController20`: filling over stroke with the robust
+/// design's tracker, switchover, holding pressure; `ImmCycleConfig`), set up by
+/// `imm_init_cycle` or `imm_init_cycle_stored`.
+pub const IMM_DESIGN_CYCLE: u32 = 5;
+
+/// Largest number of holding-pressure stages (`imm_core::reference::MAX_HOLD_STAGES`).
+pub const IMM_MAX_HOLD_STAGES: u32 = 8;
+const _: () = assert!(IMM_MAX_HOLD_STAGES as usize == MAX_HOLD_STAGES);
+/// States of the injection plant (`imm_injection_plant_step`): x1..x4 of the axis (rad/s, Pa,
+/// m, m/s), the melt pressure p_m \[Pa\] and the volume in the cavity v_f \[m^3\].
+pub const IMM_INJECTION_PLANT_STATES: u32 = 6;
 
 /// Horizon of the robust design's plan \[ticks\] (`ImmRobustDesign::k`, `inv_quu`).
 pub const IMM_ROBUST_HORIZON: u32 = 20;
@@ -106,6 +121,12 @@ pub const IMM_STATUS_SOLVER_FALLBACK: u32 = 1 << 6;
 
 /// `ImmOutput::phase` of the axis designs, which have no phases.
 pub const IMM_PHASE_NONE: u32 = 0;
+/// `ImmOutput::phase` of the cycle: filling (velocity stages over stroke).
+pub const IMM_PHASE_FILL: u32 = 1;
+/// `ImmOutput::phase` of the cycle: holding pressure after the switchover.
+pub const IMM_PHASE_HOLD: u32 = 2;
+/// `ImmOutput::phase` of the cycle: the holding profile is over (the last pressure is held).
+pub const IMM_PHASE_DONE: u32 = 3;
 
 /// The result of every function that can fail.
 #[repr(C)]
@@ -245,6 +266,43 @@ pub enum ImmField {
     IMM_FIELD_ROBUST_KALMAN,
     /// `ImmRobustDesign::transition` (not finite with the mass estimate).
     IMM_FIELD_ROBUST_TRANSITION,
+    /// `ImmCycleConfig::process.a_s`.
+    IMM_FIELD_CYCLE_A_S,
+    /// `ImmCycleConfig::process.v_s0`.
+    IMM_FIELD_CYCLE_V_S0,
+    /// `ImmCycleConfig::process.beta_m`.
+    IMM_FIELD_CYCLE_BETA_M,
+    /// `ImmCycleConfig::process.v_c`.
+    IMM_FIELD_CYCLE_V_C,
+    /// `ImmCycleConfig::process.r0`.
+    IMM_FIELD_CYCLE_R0,
+    /// `ImmCycleConfig::process.r1`.
+    IMM_FIELD_CYCLE_R1,
+    /// `ImmCycleConfig::process.knee`.
+    IMM_FIELD_CYCLE_KNEE,
+    /// `ImmCycleConfig::process.v_s0` / `a_s`: no melt left before the switchover stroke (or
+    /// `plant_y_max` for the plant functions).
+    IMM_FIELD_CYCLE_ANTECHAMBER,
+    /// `ImmCycleConfig::n_stages`.
+    IMM_FIELD_CYCLE_N_STAGES,
+    /// `ImmCycleConfig::stages`.
+    IMM_FIELD_CYCLE_STAGES,
+    /// `ImmCycleConfig::blend`.
+    IMM_FIELD_CYCLE_BLEND,
+    /// `ImmCycleConfig::switchover_*` (none set, or one not finite and > 0).
+    IMM_FIELD_CYCLE_SWITCHOVER,
+    /// `ImmCycleConfig::n_hold`.
+    IMM_FIELD_CYCLE_N_HOLD,
+    /// `ImmCycleConfig::hold` (a pressure or duration).
+    IMM_FIELD_CYCLE_HOLD,
+    /// `ImmCycleConfig::hold_blend`.
+    IMM_FIELD_CYCLE_HOLD_BLEND,
+    /// `ImmCycleConfig::stroke_delta`.
+    IMM_FIELD_CYCLE_STROKE_DELTA,
+    /// `ImmCycleConfig::plant_y_max` (plant functions).
+    IMM_FIELD_CYCLE_PLANT_Y_MAX,
+    /// `ImmCycleDesign::hold_gain` (not finite, or not stabilising the pressure loop's model).
+    IMM_FIELD_CYCLE_HOLD_GAIN,
 }
 
 /// The plant parameters (`imm_core::plant::ImmParams` without the command limits, which are
@@ -402,6 +460,82 @@ pub struct ImmRobustDesign {
     pub transition: [[imm_real; 5]; 5],
 }
 
+/// The melt and cavity model of the injection cycle (`imm_core::process::ProcessParams`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImmProcess {
+    /// Screw cross-section A_s \[m^2\] (> 0).
+    pub a_s: imm_real,
+    /// Antechamber volume at y = 0, V_s0 \[m^3\] (> 0).
+    pub v_s0: imm_real,
+    /// Bulk modulus of the melt beta_m \[Pa\] (> 0).
+    pub beta_m: imm_real,
+    /// Cavity volume V_c \[m^3\] (> 0).
+    pub v_c: imm_real,
+    /// Flow resistance of nozzle, sprue and gate R0 \[Pa s/m^3\] (> 0).
+    pub r0: imm_real,
+    /// Flow resistance of the full cavity R1 \[Pa s/m^3\] (>= 0).
+    pub r1: imm_real,
+    /// Half-width of the full-cavity knee, a fraction of `v_c` (in (0, 1)).
+    pub knee: imm_real,
+}
+
+/// One holding-pressure stage.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImmHoldStage {
+    /// Hydraulic pressure \[Pa\] (finite, >= 0).
+    pub pressure: imm_real,
+    /// Duration \[s\] (finite, >= `hold_blend`).
+    pub duration: imm_real,
+}
+
+/// The injection cycle (`IMM_DESIGN_CYCLE`): the process model, the filling velocity stages
+/// over stroke, the switchover and the holding-pressure profile (the `[process]` and `[cycle]`
+/// of a scenario). The axis, its drive limits, `ts`, the sensors and the fill's pressure limit
+/// are the `ImmConfig`'s (cycles run with `plant.fl = 0`: the melt is the load). Every bit
+/// pattern is valid; `imm_cycle_config_default` gives the plate cycle of the Rust firmware.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImmCycleConfig {
+    /// The controller's process model (and the simulated one of the plant functions).
+    pub process: ImmProcess,
+    /// Filling stages in use (1..=`IMM_MAX_STAGES`).
+    pub n_stages: u32,
+    /// Blend between filling stages \[s\] (> 0).
+    pub blend: imm_real,
+    /// Filling velocity stages (the profile over its own time, not brought to rest).
+    pub stages: [ImmStage; 8],
+    /// Switchover at this stroke \[m\] (0: not used).
+    pub switchover_stroke: imm_real,
+    /// Switchover at this hydraulic pressure \[Pa\] (0: not used).
+    pub switchover_pressure: imm_real,
+    /// Switchover at this time since the start \[s\] (0: not used).
+    pub switchover_time: imm_real,
+    /// Holding stages in use (1..=`IMM_MAX_HOLD_STAGES`).
+    pub n_hold: u32,
+    /// Blend between holding stages \[s\] (> 0).
+    pub hold_blend: imm_real,
+    /// Holding-pressure stages over the time since the switchover.
+    pub hold: [ImmHoldStage; 8],
+    /// Half-width of the stroke clock's window \[m\] (> 0).
+    pub stroke_delta: imm_real,
+    /// Stroke up to which the simulated melt model is valid \[m\] (plant functions only).
+    pub plant_y_max: imm_real,
+}
+
+/// The cycle's constants designed offline (`imm-sim design MACHINE --emit c` writes
+/// `IMM_CYCLE_DESIGN`), for [`imm_init_cycle_stored`]: the filling tracker's (designed on the
+/// axis with `FL = 0`) and the holding-pressure loop's gain.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImmCycleDesign {
+    /// The filling tracker (the robust design of the axis with `FL = 0`).
+    pub fill: ImmRobustDesign,
+    /// The pressure loop's gain \[V/(rad/s), V/Pa, V/(Pa s)\] (`PressureLoop::gain`).
+    pub hold_gain: [imm_real; 3],
+}
+
 /// What one `imm_tick` returns.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -412,11 +546,14 @@ pub struct ImmOutput {
     pub u_ff: imm_real,
     /// The command before saturation \[V\] (robust design: the clipped LQR move).
     pub u_unsat: imm_real,
-    /// The reference state x_d at this tick (rad/s, Pa, m, m/s).
+    /// The reference state x_d at this tick (rad/s, Pa, m, m/s). The cycle: `{0, p_hold, 0, 0}`
+    /// with `p_hold` the holding-pressure reference \[Pa\] while holding (0 while filling);
+    /// its `u_ff` is 0 and `u_unsat` is `u`.
     pub x_ref: [imm_real; 4],
     /// `IMM_STATUS_*` bits.
     pub status: u32,
-    /// `IMM_PHASE_*` (always `IMM_PHASE_NONE` for the axis designs).
+    /// `IMM_PHASE_*` (`IMM_PHASE_NONE` for the axis designs; the cycle: `IMM_PHASE_FILL`,
+    /// `IMM_PHASE_HOLD`, `IMM_PHASE_DONE`).
     pub phase: u32,
 }
 
@@ -474,11 +611,13 @@ union Body {
     paper: RobustTracker<imm_real>,
     robust: ConstrainedTracker20<imm_real>,
     gain: GainLaw<imm_real>,
+    cycle: CycleController20<imm_real>,
 }
 
 const KIND_PAPER: u32 = 1;
 const KIND_ROBUST: u32 = 2;
 const KIND_GAIN: u32 = 3;
+const KIND_CYCLE: u32 = 4;
 
 /// The controller as it lies in the caller's memory. `magic` is `MAGIC` xor the low 32 bits
 /// of the address, so a copied or never-initialised buffer is rejected; `kind` selects the
@@ -829,6 +968,386 @@ fn build_robust_stored(cfg: &ImmConfig, d: &ImmRobustDesign, at: usize) -> Resul
     Ok(Slot { magic: MAGIC ^ (at as u32), kind: KIND_ROBUST, profile, body: Body { robust: t } })
 }
 
+/// The plate cycle of the Rust firmware (`examples/firmware/src/cycle.rs`): the default
+/// process, 60 mm/s over 40 mm then 30 mm/s over 25 mm with 30 ms blends, switchover at
+/// 62 mm, 3 MPa held for 0.5 s (30 ms blend), the default stroke window, the simulated melt
+/// valid up to 84 mm.
+fn cycle_config_default() -> ImmCycleConfig {
+    let p = ProcessParams::<imm_real>::default();
+    let c = |v: f64| v as imm_real;
+    let mut stages = [ImmStage { velocity: 0.0, stroke: 0.0 }; MAX_STAGES];
+    stages[0] = ImmStage { velocity: c(0.06), stroke: c(0.040) };
+    stages[1] = ImmStage { velocity: c(0.03), stroke: c(0.025) };
+    let mut hold = [ImmHoldStage { pressure: 0.0, duration: 0.0 }; MAX_HOLD_STAGES];
+    hold[0] = ImmHoldStage { pressure: c(3.0e6), duration: c(0.5) };
+    ImmCycleConfig {
+        process: ImmProcess {
+            a_s: p.a_s,
+            v_s0: p.v_s0,
+            beta_m: p.beta_m,
+            v_c: p.v_c,
+            r0: p.r0,
+            r1: p.r1,
+            knee: p.knee,
+        },
+        n_stages: 2,
+        blend: c(0.03),
+        stages,
+        switchover_stroke: c(0.062),
+        switchover_pressure: 0.0,
+        switchover_time: 0.0,
+        n_hold: 1,
+        hold_blend: c(0.03),
+        hold,
+        stroke_delta: c(DEFAULT_STROKE_DELTA),
+        plant_y_max: c(0.084),
+    }
+}
+
+/// Fills `*cycle_cfg` with the Rust firmware's plate cycle (see `ImmCycleConfig`): the default
+/// process model (`ProcessParams::default`), filling 60 mm/s over 40 mm then 30 mm/s over
+/// 25 mm (30 ms blends), switchover at 62 mm stroke, 3 MPa held for 0.5 s (30 ms blend), the
+/// stroke window 0.05 mm, the simulated melt valid up to 84 mm.
+///
+/// # Safety
+/// `cycle_cfg` is null or points to writable memory for one `ImmCycleConfig`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn imm_cycle_config_default(cycle_cfg: *mut ImmCycleConfig) -> ImmStatus {
+    if let Err(s) = check_ptr(cycle_cfg) {
+        return s;
+    }
+    // SAFETY: non-null and aligned (checked), writable (the caller's promise).
+    unsafe { cycle_cfg.write(cycle_config_default()) };
+    ImmStatus::IMM_OK
+}
+
+fn process_field(e: ProcessError) -> ImmField {
+    use ImmField::*;
+    match e {
+        ProcessError::AS => IMM_FIELD_CYCLE_A_S,
+        ProcessError::VS0 => IMM_FIELD_CYCLE_V_S0,
+        ProcessError::BetaM => IMM_FIELD_CYCLE_BETA_M,
+        ProcessError::VC => IMM_FIELD_CYCLE_V_C,
+        ProcessError::R0 => IMM_FIELD_CYCLE_R0,
+        ProcessError::R1 => IMM_FIELD_CYCLE_R1,
+        ProcessError::Knee => IMM_FIELD_CYCLE_KNEE,
+        _ => IMM_FIELD_CYCLE_ANTECHAMBER,
+    }
+}
+
+fn process_of(c: &ImmCycleConfig) -> ProcessParams<imm_real> {
+    let p = &c.process;
+    ProcessParams {
+        a_s: p.a_s,
+        v_s0: p.v_s0,
+        beta_m: p.beta_m,
+        v_c: p.v_c,
+        r0: p.r0,
+        r1: p.r1,
+        knee: p.knee,
+    }
+}
+
+/// The cycle's filling profile and design (the fill's tracker design `fill`), validated.
+fn cycle_parts(
+    c: &ImmCycleConfig,
+    fill: ConstrainedDesign<imm_real>,
+) -> Result<(VelocityProfile<imm_real>, CycleDesign<imm_real>), Bad> {
+    use ImmField::*;
+    let n = c.n_stages as usize;
+    if !(1..=MAX_STAGES).contains(&n) {
+        return Err(invalid(IMM_FIELD_CYCLE_N_STAGES));
+    }
+    let st = c.stages.map(|s| Stage { velocity: s.velocity, stroke: s.stroke });
+    let profile = VelocityProfile::multi_stage(&st[..n], c.blend, false).map_err(|e| {
+        invalid(match e {
+            ProfileError::Empty | ProfileError::TooManyStages => IMM_FIELD_CYCLE_N_STAGES,
+            ProfileError::Blend | ProfileError::Duration => IMM_FIELD_CYCLE_BLEND,
+            _ => IMM_FIELD_CYCLE_STAGES,
+        })
+    })?;
+    let criterion = |v: imm_real| (v != 0.0).then_some(v);
+    let switchover = SwitchoverDesign {
+        stroke: criterion(c.switchover_stroke),
+        pressure: criterion(c.switchover_pressure),
+        time: criterion(c.switchover_time),
+    };
+    if !switchover.is_valid() {
+        return Err(invalid(IMM_FIELD_CYCLE_SWITCHOVER));
+    }
+    let nh = c.n_hold as usize;
+    if !(1..=MAX_HOLD_STAGES).contains(&nh) {
+        return Err(invalid(IMM_FIELD_CYCLE_N_HOLD));
+    }
+    let hs = c.hold.map(|h| (h.pressure, h.duration));
+    let hold = HoldDesign::new(&hs[..nh], c.hold_blend).map_err(|e| {
+        invalid(match e {
+            CycleError::Hold(HoldError::Blend) => IMM_FIELD_CYCLE_HOLD_BLEND,
+            CycleError::Hold(HoldError::Empty | HoldError::TooMany) => IMM_FIELD_CYCLE_N_HOLD,
+            _ => IMM_FIELD_CYCLE_HOLD,
+        })
+    })?;
+    if !(c.stroke_delta.is_finite() && c.stroke_delta > 0.0) {
+        return Err(invalid(IMM_FIELD_CYCLE_STROKE_DELTA));
+    }
+    let process = process_of(c);
+    let y_max = switchover.stroke.unwrap_or_else(|| profile.stroke());
+    process.validate(y_max).map_err(|e| invalid(process_field(e)))?;
+    let design = CycleDesign { fill, process, switchover, hold, stroke_delta: c.stroke_delta };
+    Ok((profile, design))
+}
+
+/// The errors of `CycleController::new` / `from_parts` (after [`cycle_parts`]'s checks).
+fn cycle_error(e: CycleError) -> Bad {
+    use ImmField::*;
+    match e {
+        CycleError::Fill(d) => design_error(d),
+        CycleError::Process(p) => invalid(process_field(p)),
+        CycleError::Hold(_) => invalid(IMM_FIELD_CYCLE_HOLD),
+        CycleError::Switchover => invalid(IMM_FIELD_CYCLE_SWITCHOVER),
+        CycleError::StrokeDelta => invalid(IMM_FIELD_CYCLE_STROKE_DELTA),
+        CycleError::PressureLoop(_) => (ImmStatus::IMM_DESIGN_FAILED, IMM_FIELD_DESIGN),
+    }
+}
+
+/// The configuration checks of the cycle: the plant, `ts`, the sensors, `design` and `p_max`
+/// (the reference fields are not used).
+fn cycle_common(cfg: &ImmConfig) -> Result<ImmServo<imm_real>, Bad> {
+    let plant = plant_of(cfg)?;
+    if !(cfg.ts.is_finite() && cfg.ts > 0.0) {
+        return Err(invalid(ImmField::IMM_FIELD_TS));
+    }
+    if cfg.sensor_mask & !IMM_SENSOR_ALL != 0 || cfg.sensor_mask == 0 {
+        return Err(invalid(ImmField::IMM_FIELD_SENSOR_MASK));
+    }
+    if cfg.design != IMM_DESIGN_CYCLE {
+        return Err(invalid(ImmField::IMM_FIELD_DESIGN));
+    }
+    check_p_max(cfg)?;
+    Ok(plant)
+}
+
+fn cycle_slot(c: CycleController20<imm_real>, at: usize) -> Slot {
+    let profile = *c.profile();
+    Slot { magic: MAGIC ^ (at as u32), kind: KIND_CYCLE, profile, body: Body { cycle: c } }
+}
+
+/// The cycle designed on target (see [`imm_init_cycle`]).
+fn build_cycle(cfg: &ImmConfig, c: &ImmCycleConfig, at: usize) -> Result<Slot, Bad> {
+    let plant = cycle_common(cfg)?;
+    let m = cfg.sensor_mask;
+    let sensors = [m & 1 != 0, m & 2 != 0, m & 4 != 0, m & 8 != 0];
+    let mut fill = ConstrainedDesign::<imm_real>::with_period(cfg.ts);
+    fill.estimating.estimator = KalmanDesign::for_sensors(sensors);
+    fill.estimating.base.u_min = cfg.u_min;
+    fill.estimating.base.u_max = cfg.u_max;
+    fill.p_max = cfg.p_max;
+    fill.equilibrium_start = sensors[1];
+    fill.reanchor_position = false;
+    let (profile, design) = cycle_parts(c, fill)?;
+    let ctrl = CycleController20::new(plant, profile, design).map_err(cycle_error)?;
+    Ok(cycle_slot(ctrl, at))
+}
+
+/// The cycle from stored constants (see [`imm_init_cycle_stored`]).
+fn build_cycle_stored(
+    cfg: &ImmConfig,
+    c: &ImmCycleConfig,
+    d: &ImmCycleDesign,
+    at: usize,
+) -> Result<Slot, Bad> {
+    let plant = cycle_common(cfg)?;
+    let fill = robust_stored(cfg, plant, &d.fill, false)?;
+    let (profile, design) = cycle_parts(c, *fill.design())?;
+    let hold = PressureLoop::with_gains(plant, d.hold_gain, cfg.ts, cfg.u_min, cfg.u_max)
+        .map_err(|_| invalid(ImmField::IMM_FIELD_CYCLE_HOLD_GAIN))?;
+    let ctrl = CycleController20::from_parts(fill, hold, profile, design).map_err(cycle_error)?;
+    Ok(cycle_slot(ctrl, at))
+}
+
+/// Validates `*cfg` (`design = IMM_DESIGN_CYCLE`; the axis, drive limits, `ts`, sensors and
+/// the fill's pressure limit `p_max`) and `*cycle_cfg`, designs the injection cycle on the
+/// target (`CycleController20::new`: the filling tracker as the robust design of `imm_init`
+/// with `reanchor_position = false`, the holding-pressure loop's DARE with the default
+/// weights) and places it in `mem`. `bad_field`, the status and `mem` as for `imm_init`.
+///
+/// # Safety
+/// As `imm_init`; `cycle_cfg` is null or points to one readable `ImmCycleConfig`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn imm_init_cycle(
+    mem: *mut c_void,
+    len: usize,
+    cfg: *const ImmConfig,
+    cycle_cfg: *const ImmCycleConfig,
+    bad_field: *mut i32,
+) -> ImmStatus {
+    // SAFETY: the caller's promise on `cycle_cfg`; every bit pattern is valid.
+    let (status, field) = match unsafe { read_checked(cycle_cfg) } {
+        Ok(c) => init(mem, len, cfg, |cf, at| build_cycle(cf, &c, at)),
+        Err(b) => b,
+    };
+    report(bad_field, field);
+    status
+}
+
+/// As [`imm_init_cycle`], from constants designed offline (`IMM_CYCLE_DESIGN` of `imm-sim
+/// design MACHINE --emit c`): the filling tracker from `design->fill` (checked as by
+/// `imm_init_robust_stored`) and the pressure loop from `design->hold_gain`
+/// (`PressureLoop::with_gains`: the gain must make the loop's design model stable, else
+/// `IMM_FIELD_CYCLE_HOLD_GAIN`). No Riccati equation is solved.
+///
+/// # Safety
+/// As `imm_init_cycle`; `design` is null or points to one readable `ImmCycleDesign`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn imm_init_cycle_stored(
+    mem: *mut c_void,
+    len: usize,
+    cfg: *const ImmConfig,
+    cycle_cfg: *const ImmCycleConfig,
+    design: *const ImmCycleDesign,
+    bad_field: *mut i32,
+) -> ImmStatus {
+    // SAFETY: the caller's promises on `cycle_cfg` and `design`; every bit pattern is valid.
+    let read = unsafe { read_checked(cycle_cfg).and_then(|c| Ok((c, read_checked(design)?))) };
+    let (status, field) = match read {
+        Ok((c, d)) => init(mem, len, cfg, |cf, at| build_cycle_stored(cf, &c, &d, at)),
+        Err(b) => b,
+    };
+    report(bad_field, field);
+    status
+}
+
+/// The simulated injection plant of `cfg` (axis, limits unused) and `cycle_cfg` (melt model up
+/// to `plant_y_max`), or the status and field.
+fn injection_plant(cfg: &ImmConfig, c: &ImmCycleConfig) -> Result<InjectionPlant<imm_real>, Bad> {
+    let axis = plant_of(cfg)?;
+    if !(c.plant_y_max.is_finite()) {
+        return Err(invalid(ImmField::IMM_FIELD_CYCLE_PLANT_Y_MAX));
+    }
+    let melt = MeltModel::new(process_of(c), c.plant_y_max).map_err(|e| {
+        invalid(match e {
+            ProcessError::Antechamber => ImmField::IMM_FIELD_CYCLE_PLANT_Y_MAX,
+            e => process_field(e),
+        })
+    })?;
+    Ok(InjectionPlant::new(axis, melt))
+}
+
+/// Reads both configurations.
+///
+/// # Safety
+/// Each pointer is null or points to one readable struct of its type.
+unsafe fn read_both(
+    cfg: *const ImmConfig,
+    c: *const ImmCycleConfig,
+) -> Result<(ImmConfig, ImmCycleConfig), ImmStatus> {
+    // SAFETY: the caller's promises; every bit pattern of either struct is valid.
+    unsafe { read_checked(cfg).and_then(|a| Ok((a, read_checked(c)?))).map_err(|(s, _)| s) }
+}
+
+/// The number of states of the injection plant: `IMM_INJECTION_PLANT_STATES` (6).
+#[unsafe(no_mangle)]
+pub extern "C" fn imm_injection_plant_state_len() -> usize {
+    IMM_INJECTION_PLANT_STATES as usize
+}
+
+/// The injection plant at rest at the screw position `y` \[m\] with an empty cavity and no
+/// melt pressure (`InjectionPlant::rest_state`: x2 = FL/A1, the pump speed that replaces the
+/// leakage): writes `state[0..6]`. `n_state` must be `imm_injection_plant_state_len()`.
+///
+/// # Errors
+/// `IMM_INVALID_FIELD` for an invalid plant or process (the field is not reported),
+/// `IMM_INVALID_ARGUMENT` for a non-finite `y` or a wrong `n_state`.
+///
+/// # Safety
+/// `cfg`, `cycle_cfg` are null or point to one readable struct each; `state` is null or
+/// points to `n_state` writable `imm_real`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn imm_injection_plant_rest_state(
+    cfg: *const ImmConfig,
+    cycle_cfg: *const ImmCycleConfig,
+    y: imm_real,
+    state: *mut imm_real,
+    n_state: usize,
+) -> ImmStatus {
+    let state = state.cast::<[imm_real; 6]>();
+    if let Err(s) = check_ptr(state) {
+        return s;
+    }
+    // SAFETY: the caller's promises.
+    let (cfg, c) = match unsafe { read_both(cfg, cycle_cfg) } {
+        Ok(v) => v,
+        Err(s) => return s,
+    };
+    let plant = match injection_plant(&cfg, &c) {
+        Ok(p) => p,
+        Err((s, _)) => return s,
+    };
+    if n_state != 6 || !y.is_finite() {
+        return ImmStatus::IMM_INVALID_ARGUMENT;
+    }
+    let x = plant.rest_state(y);
+    // SAFETY: non-null and aligned (checked), 6 writable values (the caller's promise,
+    // n_state = 6 checked).
+    unsafe { state.write(core::array::from_fn(|i| x[i])) };
+    ImmStatus::IMM_OK
+}
+
+/// Advances the injection plant of `cfg` (axis, model eq. 7) and `cycle_cfg` (melt and
+/// cavity, `imm_core::process::InjectionPlant`) from `state[0..6]` (x1..x4, p_m, v_f; updated
+/// in place) by `substeps` classical RK4 steps of `h` \[s\] with the command `u` \[V\] held:
+/// the library's own integrator (`imm_core::rk4_step`, 4th order). The Rust firmware's cycle
+/// steps `rk4_substeps(plant, x, u, ts, 5)`, i.e. `h = ts / 5` computed in `imm_real`.
+///
+/// # Errors
+/// As `imm_plant_step`; `IMM_INVALID_ARGUMENT` also for `n_state` other than 6. `state` is
+/// unchanged on error.
+///
+/// # Safety
+/// `cfg`, `cycle_cfg` are null or point to one readable struct each; `state` is null or
+/// points to `n_state` readable and writable `imm_real`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn imm_injection_plant_step(
+    cfg: *const ImmConfig,
+    cycle_cfg: *const ImmCycleConfig,
+    state: *mut imm_real,
+    n_state: usize,
+    u: imm_real,
+    h: imm_real,
+    substeps: u32,
+) -> ImmStatus {
+    let state = state.cast::<[imm_real; 6]>();
+    if let Err(s) = check_ptr(state) {
+        return s;
+    }
+    // SAFETY: the caller's promises.
+    let (cfg, c) = match unsafe { read_both(cfg, cycle_cfg) } {
+        Ok(v) => v,
+        Err(s) => return s,
+    };
+    let plant = match injection_plant(&cfg, &c) {
+        Ok(p) => p,
+        Err((s, _)) => return s,
+    };
+    if n_state != 6 {
+        return ImmStatus::IMM_INVALID_ARGUMENT;
+    }
+    // SAFETY: non-null and aligned (checked), 6 readable values (the caller's promise).
+    let x0 = unsafe { state.read() };
+    let finite_x = x0.iter().all(|v| v.is_finite());
+    if !(h.is_finite() && h > 0.0 && substeps >= 1 && u.is_finite() && finite_x) {
+        return ImmStatus::IMM_INVALID_ARGUMENT;
+    }
+    let mut xs = SVector::<imm_real, 6>::from(x0);
+    let uv = Vector1::new(u);
+    for _ in 0..substeps {
+        xs = rk4_step(&plant, &xs, &uv, h);
+    }
+    // SAFETY: as the read above, writable (the caller's promise).
+    unsafe { state.write(core::array::from_fn(|i| xs[i])) };
+    ImmStatus::IMM_OK
+}
+
 fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
     let (plant, profile) = common(cfg)?;
     let magic = MAGIC ^ (at as u32);
@@ -859,6 +1378,8 @@ fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
             let t = ConstrainedTracker20::new(plant, d).map_err(design_error)?;
             Ok(Slot { magic, kind: KIND_ROBUST, profile, body: Body { robust: t } })
         }
+        // the cycle has its own initialisers (it needs an ImmCycleConfig)
+        IMM_DESIGN_CYCLE => Err(invalid(ImmField::IMM_FIELD_DESIGN)),
         IMM_DESIGN_GAIN => {
             if cfg.sensor_mask != IMM_SENSOR_ALL {
                 return Err(invalid(ImmField::IMM_FIELD_SENSOR_MASK));
@@ -993,7 +1514,7 @@ unsafe fn slot_mut<'a>(mem: *mut c_void) -> Result<&'a mut Slot, ImmStatus> {
     // SAFETY: non-null and aligned (checked); the caller promises the bytes are readable.
     // `magic` and `kind` are u32 (valid for any bit pattern).
     let (magic, kind) = unsafe { ((*slot).magic, (*slot).kind) };
-    let known = matches!(kind, KIND_PAPER | KIND_ROBUST | KIND_GAIN);
+    let known = matches!(kind, KIND_PAPER | KIND_ROBUST | KIND_GAIN | KIND_CYCLE);
     if magic != MAGIC ^ (slot as usize as u32) || !known {
         return Err(ImmStatus::IMM_NOT_INITIALIZED);
     }
@@ -1008,6 +1529,22 @@ fn status_bits_saturation(s: Saturation) -> u32 {
         Saturation::Low => IMM_STATUS_SATURATED_LOW,
         Saturation::High => IMM_STATUS_SATURATED_HIGH,
     }
+}
+
+/// The pressure-limit and solver bits of a constrained tracker's status.
+fn solver_bits(s: &ConstrainedStatus<imm_real>) -> u32 {
+    let mut status = 0;
+    if s.pressure_limited {
+        status |= IMM_STATUS_PRESSURE_LIMITED;
+    }
+    match s.solve {
+        Solve::IterationLimit => status |= IMM_STATUS_ITERATION_LIMIT,
+        Solve::Fallback(Fallback::ClippedLqr | Fallback::HoldLast) => {
+            status |= IMM_STATUS_SOLVER_FALLBACK
+        }
+        _ => {}
+    }
+    status
 }
 
 fn tick(slot: &mut Slot, y: &[imm_real; 4], t: imm_real) -> ImmOutput {
@@ -1046,6 +1583,23 @@ fn tick(slot: &mut Slot, y: &[imm_real; 4], t: imm_real) -> ImmOutput {
             status: o.status,
             phase: IMM_PHASE_NONE,
         }
+    } else if slot.kind == KIND_CYCLE {
+        // SAFETY: kind KIND_CYCLE is only written with the `cycle` field (`build_cycle`).
+        let c = unsafe { &mut slot.body.cycle };
+        let o = c.update(&y, t);
+        let mut status = status_bits_saturation(o.saturation);
+        if !o.measurement_ok {
+            status |= IMM_STATUS_MEASUREMENT_FAULT;
+        }
+        if let Some(f) = &o.fill {
+            status |= solver_bits(f);
+        }
+        let (phase, p_hold) = match o.phase {
+            Phase::Fill => (IMM_PHASE_FILL, 0.0),
+            Phase::Hold => (IMM_PHASE_HOLD, o.hold_reference),
+            Phase::Done => (IMM_PHASE_DONE, o.hold_reference),
+        };
+        ImmOutput { u: o.u, u_ff: 0.0, u_unsat: o.u, x_ref: [0.0, p_hold, 0.0, 0.0], status, phase }
     } else {
         // SAFETY: any other kind that `slot_mut` accepts is KIND_ROBUST, only written with
         // the `robust` field (`build`).
@@ -1056,16 +1610,7 @@ fn tick(slot: &mut Slot, y: &[imm_real; 4], t: imm_real) -> ImmOutput {
         if !s.measurement_ok {
             status |= IMM_STATUS_MEASUREMENT_FAULT;
         }
-        if s.pressure_limited {
-            status |= IMM_STATUS_PRESSURE_LIMITED;
-        }
-        match s.solve {
-            Solve::IterationLimit => status |= IMM_STATUS_ITERATION_LIMIT,
-            Solve::Fallback(Fallback::ClippedLqr | Fallback::HoldLast) => {
-                status |= IMM_STATUS_SOLVER_FALLBACK
-            }
-            _ => {}
-        }
+        status |= solver_bits(&s);
         let x = o.reference.x;
         ImmOutput {
             u: o.u,
@@ -1136,6 +1681,9 @@ pub unsafe extern "C" fn imm_reset(mem: *mut c_void) -> ImmStatus {
         unsafe { slot.body.paper.reset() };
     } else if slot.kind == KIND_GAIN {
         // the gain law has no state
+    } else if slot.kind == KIND_CYCLE {
+        // SAFETY: kind KIND_CYCLE is only written with the `cycle` field.
+        unsafe { slot.body.cycle.reset() };
     } else {
         // SAFETY: the other accepted kind, KIND_ROBUST, is only written with `robust`.
         unsafe { slot.body.robust.reset() };

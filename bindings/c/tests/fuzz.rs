@@ -3,6 +3,8 @@
 //! `catch_unwind`), with a status from the `ImmStatus` set, and `imm_tick` must return only
 //! commands within the configured limits.
 
+mod common;
+
 use imm_control_c::*;
 use proptest::prelude::*;
 use std::ffi::c_void;
@@ -62,7 +64,7 @@ fn nasty() -> impl Strategy<Value = imm_real> {
 }
 
 /// The last `ImmField` value.
-const LAST_FIELD: ImmField = ImmField::IMM_FIELD_ROBUST_TRANSITION;
+const LAST_FIELD: ImmField = ImmField::IMM_FIELD_CYCLE_HOLD_GAIN;
 
 /// Ticks after a successful init with a mangled config.
 const TICKS: usize = 5;
@@ -281,44 +283,7 @@ fn stored_default() -> ImmRobustDesign {
     let plant = imm_core::ImmServo::new(imm_core::ImmParams::<f64>::default()).unwrap();
     let mut d = ConstrainedDesign::with_period(cfg.ts);
     d.estimating.estimator = KalmanDesign::for_sensors([true; 4]);
-    let c = ConstrainedTracker20::new(plant, d).unwrap();
-    let k = c.cache();
-    let l = c.observer().load_observer().gain();
-    let p = c.observer().transition().unwrap();
-    let e = &d.estimating;
-    let m = d.mass.unwrap();
-    ImmRobustDesign {
-        ts: cfg.ts,
-        sensor_mask: IMM_SENSOR_ALL,
-        has_p_max: 0,
-        feedforward: 1,
-        scale: e.base.scale.into(),
-        rho_u: d.rho_u,
-        rho_p: d.rho_p,
-        lambda: d.lambda,
-        max_iterations: d.max_iterations,
-        eps_primal: d.eps_primal,
-        eps_dual: d.eps_dual,
-        engagement: IMM_ENGAGEMENT_WHEN_CLIPPED,
-        equilibrium_start: 1,
-        load_bandwidth: e.load_bandwidth,
-        meas_std: e.estimator.meas_std.into(),
-        process_std: e.estimator.process_std.into(),
-        load_rate_std: e.estimator.load_rate_std,
-        load_scale: e.estimator.load_scale,
-        has_mass: 1,
-        mass_prior_std: m.prior_std,
-        mass_rate_std: m.rate_std,
-        mass_min_ratio: m.min_ratio,
-        mass_max_ratio: m.max_ratio,
-        phi: std::array::from_fn(|i| std::array::from_fn(|j| k.phi[(i, j)])),
-        gamma: k.gamma.into(),
-        k_inf: std::array::from_fn(|j| k.k_inf[j]),
-        k: k.k.map(|r| std::array::from_fn(|j| r[j])),
-        inv_quu: k.inv_quu,
-        kalman: std::array::from_fn(|i| std::array::from_fn(|j| l[(i, j)])),
-        transition: std::array::from_fn(|i| std::array::from_fn(|j| p[(i, j)])),
-    }
+    common::stored(&ConstrainedTracker20::new(plant, d).unwrap())
 }
 
 fn robust_config() -> ImmConfig {
@@ -491,4 +456,160 @@ fn stored_design_equals_the_on_target_design() {
     }
     assert_eq!(ticks, 3642);
     assert!(saturated > 0, "the drive limits bind, the plan is engaged");
+}
+
+fn cycle_configs() -> (ImmConfig, ImmCycleConfig) {
+    let mut cc = std::mem::MaybeUninit::<ImmCycleConfig>::uninit();
+    // SAFETY: a valid pointer; IMM_OK means it was written.
+    let cc = unsafe {
+        assert_eq!(imm_cycle_config_default(cc.as_mut_ptr()), ImmStatus::IMM_OK);
+        cc.assume_init()
+    };
+    let mut cfg = unsafe_default();
+    cfg.design = IMM_DESIGN_CYCLE;
+    cfg.plant.fl = 0.0;
+    (cfg, cc)
+}
+
+/// The stored cycle design of the default configuration (f64).
+fn stored_cycle_default() -> ImmCycleDesign {
+    use imm_core::control::{
+        ConstrainedDesign, ConstrainedTracker20, DEFAULT_HOLD_Q, DEFAULT_HOLD_R, PressureLoop,
+    };
+    let (cfg, _) = cycle_configs();
+    let axis =
+        imm_core::ImmServo::new(imm_core::ImmParams { fl: 0.0, ..Default::default() }).unwrap();
+    let d =
+        ConstrainedDesign { reanchor_position: false, ..ConstrainedDesign::with_period(cfg.ts) };
+    let fill = ConstrainedTracker20::new(axis, d).unwrap();
+    let hold =
+        PressureLoop::new(axis, DEFAULT_HOLD_Q, DEFAULT_HOLD_R, cfg.ts, cfg.u_min, cfg.u_max)
+            .unwrap();
+    ImmCycleDesign { fill: common::stored(&fill), hold_gain: hold.gain() }
+}
+
+/// Overwrites words of `v` (indices modulo its size in `imm_real`s) with `vals`.
+fn mangle<T>(v: &mut T, fields: &[(usize, imm_real)]) {
+    let n = size_of::<T>() / size_of::<imm_real>();
+    let words = (v as *mut T).cast::<imm_real>();
+    for (i, x) in fields {
+        // SAFETY: `i % n` indexes a whole imm_real inside `T`, a C struct of floats and u32
+        // (every bit pattern valid).
+        unsafe { words.add(i % n).write_unaligned(*x) };
+    }
+}
+
+/// Both cycle initialisers and the plant functions with `cfg`, `cc`, `d`; a few ticks.
+fn exercise_cycle(cfg: &ImmConfig, cc: &ImmCycleConfig, d: &ImmCycleDesign, stored: bool) {
+    let mut buf = Buf::new(0x33);
+    let mem = buf.at(0);
+    let mut bad = -1i32;
+    // SAFETY: `mem` has more than imm_controller_size() bytes; valid pointers.
+    let st = unsafe {
+        if stored {
+            imm_init_cycle_stored(mem, buf.bytes(), cfg, cc, d, &mut bad)
+        } else {
+            imm_init_cycle(mem, buf.bytes(), cfg, cc, &mut bad)
+        }
+    };
+    assert!(bad >= 0 && bad <= LAST_FIELD as i32, "{bad}");
+    assert_eq!(bad != 0, matches!(st, ImmStatus::IMM_INVALID_FIELD | ImmStatus::IMM_DESIGN_FAILED));
+    let mut x = [0.0 as imm_real; 6];
+    // SAFETY: valid pointers, 6 states.
+    let rest = unsafe { imm_injection_plant_rest_state(cfg, cc, 0.0, x.as_mut_ptr(), 6) };
+    for k in 0..TICKS {
+        if st == ImmStatus::IMM_OK {
+            let mut out = std::mem::MaybeUninit::<ImmOutput>::uninit();
+            // SAFETY: initialised; valid pointers.
+            let s = unsafe { imm_tick(mem, x.as_ptr(), k as imm_real * 5e-4, out.as_mut_ptr()) };
+            assert_eq!(s, ImmStatus::IMM_OK);
+            // SAFETY: IMM_OK means `out` was written.
+            let o = unsafe { out.assume_init() };
+            assert!(o.u >= cfg.u_min && o.u <= cfg.u_max, "u {}", o.u);
+            assert!((IMM_PHASE_FILL..=IMM_PHASE_DONE).contains(&o.phase));
+        }
+        if rest == ImmStatus::IMM_OK {
+            let before = x;
+            // SAFETY: valid pointers, 6 states.
+            let s = unsafe { imm_injection_plant_step(cfg, cc, x.as_mut_ptr(), 6, 1.0, 1e-4, 5) };
+            if s != ImmStatus::IMM_OK {
+                assert_eq!(x.map(imm_real::to_bits), before.map(imm_real::to_bits));
+            }
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    /// The cycle's configurations and stored design with words replaced by NaN, inf or
+    /// extreme values, through both initialisers and the plant functions.
+    #[test]
+    fn cycle_nasty_fields(
+        cfg_f in proptest::collection::vec((0usize..1000, nasty()), 0..2),
+        cc_f in proptest::collection::vec((0usize..1000, nasty()), 0..3),
+        d_f in proptest::collection::vec((0usize..1000, nasty()), 0..3),
+        stored in any::<bool>(),
+    ) {
+        let (mut cfg, mut cc) = cycle_configs();
+        let mut d = stored_cycle_default();
+        mangle(&mut cfg, &cfg_f);
+        cfg.design = IMM_DESIGN_CYCLE;
+        mangle(&mut cc, &cc_f);
+        mangle(&mut d, &d_f);
+        let r = catch_unwind(|| exercise_cycle(&cfg, &cc, &d, stored));
+        prop_assert!(r.is_ok());
+    }
+
+    /// Random bytes as the cycle configuration and the stored cycle design.
+    #[test]
+    fn cycle_random_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..1500), stored in any::<bool>()) {
+        let (cfg, mut cc) = cycle_configs();
+        let mut d = stored_cycle_default();
+        let n = size_of::<ImmCycleConfig>().min(bytes.len());
+        // SAFETY: every bit pattern of both structs is valid; the lengths fit.
+        unsafe {
+            ptr::copy_nonoverlapping(bytes.as_ptr(), (&raw mut cc).cast::<u8>(), n);
+            let m = size_of::<ImmCycleDesign>().min(bytes.len());
+            ptr::copy_nonoverlapping(bytes.as_ptr(), (&raw mut d).cast::<u8>(), m);
+        }
+        let r = catch_unwind(|| exercise_cycle(&cfg, &cc, &d, stored));
+        prop_assert!(r.is_ok());
+    }
+
+    /// Null, misaligned and short pointers to the cycle functions.
+    #[test]
+    fn cycle_null_and_misaligned(offset in 1usize..8, n_state in 0usize..8) {
+        let (cfg, cc) = cycle_configs();
+        let d = stored_cycle_default();
+        let mut buf = Buf::new(0);
+        let mem = buf.at(0);
+        let bad_mem = buf.at(offset);
+        let size = imm_controller_size();
+        let r = catch_unwind(move || {
+            let mut bad = 0;
+            let mut x = [0.0 as imm_real; 8];
+            let xm = x.as_mut_ptr().cast::<u8>().wrapping_add(offset).cast::<imm_real>();
+            // SAFETY: null, misaligned (rejected before any access) or valid pointers; `x`
+            // has room for 8 values.
+            unsafe {
+                assert_eq!(imm_init_cycle(mem, size, &cfg, ptr::null(), &mut bad), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_init_cycle(bad_mem, size, &cfg, &cc, &mut bad), ImmStatus::IMM_BAD_ALIGNMENT);
+                assert_eq!(imm_init_cycle(mem, size - 1, &cfg, &cc, &mut bad), ImmStatus::IMM_TOO_SMALL);
+                assert_eq!(imm_init_cycle_stored(mem, size, &cfg, &cc, ptr::null(), &mut bad), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_init_cycle_stored(mem, size, ptr::null(), &cc, &d, &mut bad), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_cycle_config_default(ptr::null_mut()), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_injection_plant_step(&cfg, &cc, ptr::null_mut(), 6, 1.0, 1e-4, 1), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_injection_plant_step(&cfg, ptr::null(), x.as_mut_ptr(), 6, 1.0, 1e-4, 1), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_injection_plant_step(&cfg, &cc, xm, 6, 1.0, 1e-4, 1), ImmStatus::IMM_BAD_ALIGNMENT);
+                assert_eq!(imm_injection_plant_rest_state(ptr::null(), &cc, 0.0, x.as_mut_ptr(), 6), ImmStatus::IMM_NULL_POINTER);
+                assert_eq!(imm_injection_plant_rest_state(&cfg, &cc, 0.0, xm, 6), ImmStatus::IMM_BAD_ALIGNMENT);
+                let want = if n_state == 6 { ImmStatus::IMM_OK } else { ImmStatus::IMM_INVALID_ARGUMENT };
+                assert_eq!(imm_injection_plant_rest_state(&cfg, &cc, 0.0, x.as_mut_ptr(), n_state), want);
+                assert_eq!(imm_injection_plant_step(&cfg, &cc, x.as_mut_ptr(), n_state, 1.0, 1e-4, 1), want);
+                assert_eq!(imm_init_cycle_stored(mem, size, &cfg, &cc, &d, ptr::null_mut()), ImmStatus::IMM_OK);
+            }
+        });
+        prop_assert!(r.is_ok());
+    }
 }

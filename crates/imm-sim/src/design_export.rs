@@ -29,8 +29,9 @@ use crate::scenario::{ReferenceFile, ScenarioFile, TimingFile};
 use crate::{SimConfig, Timing};
 use imm_core::Real;
 use imm_core::control::{
-    ConstrainedCache, ConstrainedDesign, ConstrainedTracker20, DEFAULT_LAMBDA_OVER_RHO_P,
-    DEFAULT_RHO_P_OVER_Q4TS, DEFAULT_RHO_U_OVER_R, Design, Engagement, RobustTracker,
+    ConstrainedCache, ConstrainedDesign, ConstrainedTracker20, DEFAULT_HOLD_Q, DEFAULT_HOLD_R,
+    DEFAULT_LAMBDA_OVER_RHO_P, DEFAULT_RHO_P_OVER_Q4TS, DEFAULT_RHO_U_OVER_R, Design, Engagement,
+    PressureLoop, RobustTracker,
 };
 use imm_core::sampled::zoh_margins;
 use imm_core::{ImmParams, ImmServo};
@@ -323,6 +324,23 @@ pub struct DesignExport {
     pub paper: PaperExport,
     /// The robust design (`controller.design = "robust"`).
     pub robust: Option<RobustExport>,
+    /// The injection cycle's constants (with the robust design).
+    pub cycle: Option<CycleExport>,
+}
+
+/// The injection cycle's constants (`CycleController::from_parts`; the C API's
+/// `ImmCycleDesign`), as the Rust firmware's build.rs designs them: the filling tracker is the
+/// machine's robust design on its axis with `FL = 0` (in a cycle the melt is the load), the
+/// holding-pressure loop `PressureLoop::new` on that axis with the default hold weights
+/// (`DEFAULT_HOLD_Q`, `DEFAULT_HOLD_R`) at `ts`, within the drive limits.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CycleExport {
+    /// The filling tracker (the axis with `FL = 0`).
+    pub fill: RobustExport,
+    /// The pressure loop's gain \[V/(rad/s), V/Pa, V/(Pa s)\].
+    pub hold_gain: [f64; 3],
+    /// Spectral radius of the pressure loop's closed design model at `ts` (< 1).
+    pub hold_spectral_radius: f64,
 }
 
 /// Why a design could not be made or written.
@@ -403,6 +421,10 @@ pub fn design(m: &Machine) -> Result<DesignExport, ExportError> {
         None => None,
         Some(rc) => Some(robust_export(rc)?),
     };
+    let cycle = match &m.robust {
+        None => None,
+        Some(rc) => Some(cycle_export(rc)?),
+    };
     Ok(DesignExport {
         machine: m.name.clone(),
         source: m.origin.clone(),
@@ -411,7 +433,27 @@ pub fn design(m: &Machine) -> Result<DesignExport, ExportError> {
         plant: PlantExport::from(&cfg.plant),
         paper,
         robust,
+        cycle,
     })
+}
+
+/// The cycle's constants of a robust configuration (see [`CycleExport`]).
+fn cycle_export(cfg: &SimConfig) -> Result<CycleExport, ExportError> {
+    let mut c0 = cfg.clone();
+    c0.model.fl = 0.0;
+    c0.plant.fl = 0.0;
+    let fill_tracker = constrained_tracker(&c0)?;
+    let fill = constrained_export(&fill_tracker, &c0)?;
+    let axis = *fill_tracker.model();
+    let d = c0.design;
+    let hold =
+        PressureLoop::new(axis, DEFAULT_HOLD_Q, DEFAULT_HOLD_R, c0.timing.ts, d.u_min, d.u_max)
+            .map_err(|e| {
+                ExportError::Design(crate::SimError::Design(
+                    imm_core::control::DesignError::Sampled(e),
+                ))
+            })?;
+    Ok(CycleExport { fill, hold_gain: hold.gain(), hold_spectral_radius: hold.spectral_radius() })
 }
 
 /// The constrained tracker of a robust configuration, as [`crate::ClosedLoop`] builds it.
@@ -514,7 +556,10 @@ pub enum Emit {
 }
 
 /// Every named constant of `e` (name, values), for the C and Rust writers.
-fn constants(e: &DesignExport) -> Vec<(String, Vec<f64>, Vec<usize>)> {
+fn constants(
+    e: &DesignExport,
+    settings: &mut Vec<(String, Vec<f64>, Vec<usize>)>,
+) -> Vec<(String, Vec<f64>, Vec<usize>)> {
     let mut v: Vec<(String, Vec<f64>, Vec<usize>)> = Vec::new();
     let mut scalar = |n: &str, x: f64| v.push((n.to_string(), vec![x], vec![]));
     scalar("TS", e.ts);
@@ -560,6 +605,32 @@ fn constants(e: &DesignExport) -> Vec<(String, Vec<f64>, Vec<usize>)> {
             arr("ROBUST_TRANSITION", t.concat(), vec![5, 5]);
         }
     }
+    if let Some(c) = &e.cycle {
+        let f = &c.fill;
+        arr("CYCLE_HOLD_GAIN", c.hold_gain.to_vec(), vec![3]);
+        arr("CYCLE_FILL_GAIN", f.gain.to_vec(), vec![4]);
+        arr("CYCLE_FILL_PHI", f.phi.concat(), vec![4, 4]);
+        arr("CYCLE_FILL_GAMMA", f.gamma.to_vec(), vec![4]);
+        arr("CYCLE_FILL_K_INF", f.k_inf.to_vec(), vec![4]);
+        arr("CYCLE_FILL_K", f.k.concat(), vec![f.k.len(), 4]);
+        arr("CYCLE_FILL_INV_QUU", f.inv_quu.clone(), vec![f.inv_quu.len()]);
+        arr("CYCLE_FILL_KALMAN", f.kalman.concat(), vec![5, 4]);
+        if let Some(t) = &f.transition {
+            arr("CYCLE_FILL_TRANSITION", t.concat(), vec![5, 5]);
+        }
+    }
+    // the settings the structs carry (not written as constants of their own)
+    for (pre, r) in
+        [("ROBUST", e.robust.as_ref()), ("CYCLE_FILL", e.cycle.as_ref().map(|c| &c.fill))]
+    {
+        if let Some(r) = r {
+            let st = &r.settings;
+            let mut x = vec![st.r, st.q4, st.eps_primal, st.eps_dual, st.load_bandwidth];
+            x.extend(st.meas_std.iter().chain(&st.process_std).chain(st.mass.iter().flatten()));
+            x.extend([st.load_rate_std, st.load_scale]);
+            settings.push((format!("{pre}_SETTINGS"), x, vec![]));
+        }
+    }
     v
 }
 
@@ -599,8 +670,10 @@ fn nested(
 /// # Errors
 /// [`ExportError::NotFinite`] if a constant is not finite (C and Rust have no literal for it).
 pub fn emit(e: &DesignExport, fmt: Emit) -> Result<String, ExportError> {
-    let consts = constants(e);
+    let mut settings = Vec::new();
+    let consts = constants(e, &mut settings);
     check_finite(&consts)?;
+    check_finite(&settings)?;
     let mut s = String::new();
     let header = [
         format!("Design constants of machine `{}`, exported by `imm-sim design`.", e.machine),
@@ -625,6 +698,7 @@ pub fn emit(e: &DesignExport, fmt: Emit) -> Result<String, ExportError> {
             }
             writeln!(s, "#ifndef IMM_DESIGN_H\n#define IMM_DESIGN_H\n").unwrap();
             writeln!(s, "#define IMM_HAS_ROBUST {}", u8::from(e.robust.is_some())).unwrap();
+            writeln!(s, "#define IMM_HAS_CYCLE {}", u8::from(e.cycle.is_some())).unwrap();
             if let Some(r) = &e.robust {
                 writeln!(s, "#define IMM_ROBUST_HORIZON {}", r.horizon).unwrap();
                 writeln!(s, "#define IMM_ROBUST_MAX_ITERATIONS {}u", r.max_iterations).unwrap();
@@ -648,7 +722,7 @@ pub fn emit(e: &DesignExport, fmt: Emit) -> Result<String, ExportError> {
                 }
             }
             if let Some(r) = &e.robust {
-                s += &c_structs(e.ts, r);
+                s += &c_structs(e.ts, r, e.cycle.as_ref());
             }
             writeln!(s, "\n#endif /* IMM_DESIGN_H */").unwrap();
         }
@@ -658,6 +732,8 @@ pub fn emit(e: &DesignExport, fmt: Emit) -> Result<String, ExportError> {
             }
             writeln!(s, "/// `true`: the robust design's constants are present.").unwrap();
             writeln!(s, "pub const HAS_ROBUST: bool = {};", e.robust.is_some()).unwrap();
+            writeln!(s, "/// `true`: the injection cycle's constants are present.").unwrap();
+            writeln!(s, "pub const HAS_CYCLE: bool = {};", e.cycle.is_some()).unwrap();
             if let Some(r) = &e.robust {
                 writeln!(s, "pub const ROBUST_HORIZON: usize = {};", r.horizon).unwrap();
                 writeln!(s, "pub const ROBUST_MAX_ITERATIONS: u32 = {};", r.max_iterations)
@@ -733,23 +809,32 @@ fn robust_initializer(ts: f64, r: &RobustExport, target: bool, indent: &str) -> 
     format!("{{\n{}\n{indent}}}", body.join(",\n"))
 }
 
-/// `static const ImmRobustDesign IMM_ROBUST_DESIGN`, for code that includes the C API's
-/// header `imm_control.h` first (guarded by its include guard `IMM_CONTROL_H`): the f32 values
-/// under `IMM_TARGET_NONE`, the f64 design otherwise (see [`robust_initializer`]).
-fn c_structs(ts: f64, r: &RobustExport) -> String {
+/// `static const ImmRobustDesign IMM_ROBUST_DESIGN` and (with `cycle`) `static const
+/// ImmCycleDesign IMM_CYCLE_DESIGN`, for code that includes the C API's header
+/// `imm_control.h` first (guarded by its include guard `IMM_CONTROL_H`): the f32 values under
+/// `IMM_TARGET_NONE`, the f64 design otherwise (see [`robust_initializer`]).
+fn c_structs(ts: f64, r: &RobustExport, cycle: Option<&CycleExport>) -> String {
     let mut s = String::new();
-    writeln!(
-        s,
-        "\n/* The robust design for imm_init_robust_stored (bindings/c, imm_control.h). */"
-    )
-    .unwrap();
+    writeln!(s, "\n/* The stored designs for imm_init_robust_stored and imm_init_cycle_stored")
+        .unwrap();
+    writeln!(s, " * (bindings/c, imm_control.h). */").unwrap();
     writeln!(s, "#ifdef IMM_CONTROL_H").unwrap();
-    writeln!(s, "#ifdef IMM_TARGET_NONE").unwrap();
-    let t = robust_initializer(ts, r, true, "");
-    writeln!(s, "static const ImmRobustDesign IMM_ROBUST_DESIGN = {t};").unwrap();
-    writeln!(s, "#else").unwrap();
-    let h = robust_initializer(ts, r, false, "");
-    writeln!(s, "static const ImmRobustDesign IMM_ROBUST_DESIGN = {h};").unwrap();
+    for target in [true, false] {
+        writeln!(s, "{}", if target { "#ifdef IMM_TARGET_NONE" } else { "#else" }).unwrap();
+        let t = robust_initializer(ts, r, target, "");
+        writeln!(s, "static const ImmRobustDesign IMM_ROBUST_DESIGN = {t};").unwrap();
+        if let Some(c) = cycle {
+            let lit = |v: f64| if target { format!("{:?}f", v as f32) } else { format!("{v:?}") };
+            let fill = robust_initializer(ts, &c.fill, target, "    ");
+            let g = nested(&c.hold_gain, &[3], '{', '}', &lit);
+            writeln!(
+                s,
+                "static const ImmCycleDesign IMM_CYCLE_DESIGN = {{\n    .fill = {fill},\n    \
+                 .hold_gain = {g}\n}};"
+            )
+            .unwrap();
+        }
+    }
     writeln!(s, "#endif /* IMM_TARGET_NONE */").unwrap();
     writeln!(s, "#endif /* IMM_CONTROL_H */").unwrap();
     s

@@ -129,7 +129,8 @@ fn check_machine(machine: &Path, dir: &Path) -> DesignExport {
     std::fs::write(
         &c_api,
         "#include \"imm_control.h\"\n#include \"imm_design.h\"\n\
-         int main(void) { return IMM_ROBUST_DESIGN.k[19][3] > 0 ? 0 : 1; }\n",
+         int main(void) {\n  return IMM_ROBUST_DESIGN.k[19][3] > 0 && \
+         IMM_CYCLE_DESIGN.hold_gain[2] > 0 ? 0 : 1;\n}\n",
     )
     .unwrap();
     for target in [false, true] {
@@ -224,11 +225,15 @@ fn bad_fields_are_named() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// The `IMM_TARGET_NONE` initialiser of `IMM_ROBUST_DESIGN` in `header`: each field's numbers.
-fn target_fields(header: &str) -> Vec<(String, Vec<String>)> {
+/// The `IMM_TARGET_NONE` initialiser of `name` in `header`: each field's numbers (a nested
+/// `.fill = {` opens no numbers of its own).
+fn target_fields(header: &str, name: &str) -> Vec<(String, Vec<String>)> {
     let start = header.find("#ifdef IMM_TARGET_NONE").expect("target block");
     let end = start + header[start..].find("#else").expect("host block");
-    header[start..end]
+    let block = &header[start..end];
+    let from = block.find(&format!("{name} = {{")).expect("the struct");
+    let to = from + block[from..].find("\n};").expect("its end");
+    block[from..to]
         .lines()
         .filter_map(|l| l.trim().strip_prefix('.'))
         .map(|l| {
@@ -256,7 +261,7 @@ fn default_machine_target_design_is_the_firmware_design() {
         design_export::design(&design_export::load(&root().join("machines/default.toml")).unwrap())
             .unwrap();
     let header = design_export::emit(&e, design_export::Emit::C).unwrap();
-    let fields = target_fields(&header);
+    let fields = target_fields(&header, "IMM_ROBUST_DESIGN");
     assert_eq!(fields.len(), 30, "every field of ImmRobustDesign");
 
     let model = ImmServo::new(ImmParams::<f64>::default()).unwrap();
@@ -302,7 +307,46 @@ fn default_machine_target_design_is_the_firmware_design() {
         ("transition", (0..25).map(|i| p[(i / 5, i % 5)]).collect()),
     ];
     assert!(!d.p_max.is_finite() && kd.sensors == [true; 4]);
-    for ((name, nums), (ename, values)) in fields.iter().zip(&expect) {
+    compare(&fields, &expect);
+
+    // the cycle: build.rs's `cycle::design_f64` (the fill on the axis with FL = 0 with
+    // `reanchor_position = false`, which does not enter the constants, and PressureLoop::new
+    // with the default hold weights), as f32
+    use imm_core::control::{DEFAULT_HOLD_Q, DEFAULT_HOLD_R, PressureLoop};
+    let axis = ImmServo::new(ImmParams::<f64> { fl: 0.0, ..ImmParams::default() }).unwrap();
+    let fd = ConstrainedDesign { reanchor_position: false, ..ConstrainedDesign::with_period(5e-4) };
+    let fill = ConstrainedTracker20::new(axis, fd).unwrap();
+    let base = fd.estimating.base;
+    let hold =
+        PressureLoop::new(axis, DEFAULT_HOLD_Q, DEFAULT_HOLD_R, 5e-4, base.u_min, base.u_max)
+            .unwrap();
+    let k = fill.cache().convert::<f32>();
+    let l = fill.observer().load_observer().gain().map(|v| v as f32);
+    let p = fill.observer().transition().unwrap().map(|v| v as f32);
+    let mut expect_fill = expect;
+    let matrices: [(&str, Vec<f32>); 7] = [
+        ("phi", (0..16).map(|i| k.phi[(i / 4, i % 4)]).collect()),
+        ("gamma", k.gamma.iter().copied().collect()),
+        ("k_inf", k.k_inf.iter().copied().collect()),
+        ("k", k.k.iter().flat_map(|r| r.iter().copied()).collect()),
+        ("inv_quu", k.inv_quu.to_vec()),
+        ("kalman", (0..20).map(|i| l[(i / 4, i % 4)]).collect()),
+        ("transition", (0..25).map(|i| p[(i / 5, i % 5)]).collect()),
+    ];
+    for (name, values) in matrices {
+        expect_fill.iter_mut().find(|(n, _)| *n == name).unwrap().1 = values;
+    }
+    expect_fill.push(("hold_gain", hold.gain().map(|v| v as f32).to_vec()));
+    let cycle = target_fields(&header, "IMM_CYCLE_DESIGN");
+    let cycle: Vec<_> = cycle.into_iter().filter(|(n, _)| n != "fill").collect();
+    assert_eq!(cycle.len(), 31, "every field of ImmCycleDesign's fill and the hold gain");
+    compare(&cycle, &expect_fill);
+}
+
+/// Exported numbers `fields` against `expect`, field by field, bit for bit.
+fn compare(fields: &[(String, Vec<String>)], expect: &[(&str, Vec<f32>)]) {
+    assert_eq!(fields.len(), expect.len());
+    for ((name, nums), (ename, values)) in fields.iter().zip(expect) {
         assert_eq!(name, ename);
         let got: Vec<f32> = nums.iter().map(|t| t.parse::<f32>().unwrap()).collect();
         assert_eq!(got.len(), values.len(), "{name}");
