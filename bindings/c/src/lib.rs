@@ -21,6 +21,12 @@
 //! function (Rust aborts the process there).
 #![cfg_attr(target_os = "none", no_std)]
 #![allow(non_camel_case_types)]
+// A build without some of the designs (cargo features `paper`, `robust`, `cycle`) leaves their
+// helpers and imports unused; the full build (the default) is linted without this.
+#![cfg_attr(
+    not(all(feature = "paper", feature = "robust", feature = "cycle")),
+    allow(dead_code, unused_imports, unused_variables)
+)]
 
 use core::ffi::{c_char, c_void};
 use core::mem::{align_of, size_of};
@@ -608,9 +614,12 @@ impl<T: Real> GainLaw<T> {
 #[derive(Clone, Copy)]
 #[repr(C)]
 union Body {
+    #[cfg(feature = "paper")]
     paper: RobustTracker<imm_real>,
+    #[cfg(feature = "robust")]
     robust: ConstrainedTracker20<imm_real>,
     gain: GainLaw<imm_real>,
+    #[cfg(feature = "cycle")]
     cycle: CycleController20<imm_real>,
 }
 
@@ -871,6 +880,7 @@ fn check_robust_design(cfg: &ImmConfig, d: &ImmRobustDesign) -> Result<(), Bad> 
 /// The constrained tracker's design from `cfg` and the stored `d` (checked): the defaults of
 /// `ConstrainedDesign::with_period(cfg.ts)` for what the target does not use (the weights,
 /// which enter only through the cache and the penalties), everything else from `d` and `cfg`.
+#[cfg(any(feature = "robust", feature = "cycle"))]
 fn robust_design_of(cfg: &ImmConfig, d: &ImmRobustDesign) -> ConstrainedDesign<imm_real> {
     let m = cfg.sensor_mask;
     let sensors = [m & 1 != 0, m & 2 != 0, m & 4 != 0, m & 8 != 0];
@@ -911,6 +921,7 @@ fn robust_design_of(cfg: &ImmConfig, d: &ImmRobustDesign) -> ConstrainedDesign<i
 }
 
 /// The constrained tracker from the stored `d` (see [`imm_init_robust_stored`]).
+#[cfg(any(feature = "robust", feature = "cycle"))]
 fn robust_stored(
     cfg: &ImmConfig,
     plant: ImmServo<imm_real>,
@@ -958,6 +969,12 @@ fn check_p_max(cfg: &ImmConfig) -> Result<(), Bad> {
     if cfg.p_max > 0.0 { Ok(()) } else { Err(invalid(ImmField::IMM_FIELD_P_MAX)) }
 }
 
+#[cfg(not(feature = "robust"))]
+fn build_robust_stored(_: &ImmConfig, _: &ImmRobustDesign, _: usize) -> Result<Slot, Bad> {
+    Err(invalid(ImmField::IMM_FIELD_DESIGN))
+}
+
+#[cfg(feature = "robust")]
 fn build_robust_stored(cfg: &ImmConfig, d: &ImmRobustDesign, at: usize) -> Result<Slot, Bad> {
     let (plant, profile) = common(cfg)?;
     if cfg.design != IMM_DESIGN_ROBUST {
@@ -1049,6 +1066,7 @@ fn process_of(c: &ImmCycleConfig) -> ProcessParams<imm_real> {
 }
 
 /// The cycle's filling profile and design (the fill's tracker design `fill`), validated.
+#[cfg(feature = "cycle")]
 fn cycle_parts(
     c: &ImmCycleConfig,
     fill: ConstrainedDesign<imm_real>,
@@ -1098,6 +1116,7 @@ fn cycle_parts(
 }
 
 /// The errors of `CycleController::new` / `from_parts` (after [`cycle_parts`]'s checks).
+#[cfg(feature = "cycle")]
 fn cycle_error(e: CycleError) -> Bad {
     use ImmField::*;
     match e {
@@ -1127,12 +1146,34 @@ fn cycle_common(cfg: &ImmConfig) -> Result<ImmServo<imm_real>, Bad> {
     Ok(plant)
 }
 
+#[cfg(feature = "cycle")]
 fn cycle_slot(c: CycleController20<imm_real>, at: usize) -> Slot {
     let profile = *c.profile();
     Slot { magic: MAGIC ^ (at as u32), kind: KIND_CYCLE, profile, body: Body { cycle: c } }
 }
 
 /// The cycle designed on target (see [`imm_init_cycle`]).
+#[cfg(not(feature = "cycle"))]
+fn build_cycle(_: &ImmConfig, _: &ImmCycleConfig, _: usize) -> Result<Slot, Bad> {
+    Err(invalid(ImmField::IMM_FIELD_DESIGN))
+}
+
+#[cfg(not(feature = "cycle"))]
+fn build_cycle_stored(
+    _: &ImmConfig,
+    _: &ImmCycleConfig,
+    _: &ImmCycleDesign,
+    _: usize,
+) -> Result<Slot, Bad> {
+    Err(invalid(ImmField::IMM_FIELD_DESIGN))
+}
+
+#[cfg(not(feature = "cycle"))]
+fn injection_plant(_: &ImmConfig, _: &ImmCycleConfig) -> Result<InjectionPlant<imm_real>, Bad> {
+    Err(invalid(ImmField::IMM_FIELD_DESIGN))
+}
+
+#[cfg(feature = "cycle")]
 fn build_cycle(cfg: &ImmConfig, c: &ImmCycleConfig, at: usize) -> Result<Slot, Bad> {
     let plant = cycle_common(cfg)?;
     let m = cfg.sensor_mask;
@@ -1150,6 +1191,7 @@ fn build_cycle(cfg: &ImmConfig, c: &ImmCycleConfig, at: usize) -> Result<Slot, B
 }
 
 /// The cycle from stored constants (see [`imm_init_cycle_stored`]).
+#[cfg(feature = "cycle")]
 fn build_cycle_stored(
     cfg: &ImmConfig,
     c: &ImmCycleConfig,
@@ -1219,6 +1261,7 @@ pub unsafe extern "C" fn imm_init_cycle_stored(
 
 /// The simulated injection plant of `cfg` (axis, limits unused) and `cycle_cfg` (melt model up
 /// to `plant_y_max`), or the status and field.
+#[cfg(feature = "cycle")]
 fn injection_plant(cfg: &ImmConfig, c: &ImmCycleConfig) -> Result<InjectionPlant<imm_real>, Bad> {
     let axis = plant_of(cfg)?;
     if !(c.plant_y_max.is_finite()) {
@@ -1351,6 +1394,7 @@ pub unsafe extern "C" fn imm_injection_plant_step(
 fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
     let (plant, profile) = common(cfg)?;
     let magic = MAGIC ^ (at as u32);
+    #[cfg(feature = "paper")]
     let paper = |policy| -> Result<Slot, Bad> {
         if cfg.sensor_mask != IMM_SENSOR_ALL {
             return Err(invalid(ImmField::IMM_FIELD_SENSOR_MASK));
@@ -1361,9 +1405,13 @@ fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
         Ok(Slot { magic, kind: KIND_PAPER, profile, body: Body { paper: t } })
     };
     match cfg.design {
+        #[cfg(feature = "paper")]
         IMM_DESIGN_PAPER_EVERY_TICK => paper(GainPolicy::EveryTick),
+        #[cfg(feature = "paper")]
         IMM_DESIGN_PAPER_WARM => paper(GainPolicy::Warm),
+        #[cfg(feature = "paper")]
         IMM_DESIGN_PAPER_FROZEN => paper(GainPolicy::Frozen),
+        #[cfg(feature = "robust")]
         IMM_DESIGN_ROBUST => {
             check_p_max(cfg)?;
             let m = cfg.sensor_mask;
@@ -1514,7 +1562,10 @@ unsafe fn slot_mut<'a>(mem: *mut c_void) -> Result<&'a mut Slot, ImmStatus> {
     // SAFETY: non-null and aligned (checked); the caller promises the bytes are readable.
     // `magic` and `kind` are u32 (valid for any bit pattern).
     let (magic, kind) = unsafe { ((*slot).magic, (*slot).kind) };
-    let known = matches!(kind, KIND_PAPER | KIND_ROBUST | KIND_GAIN | KIND_CYCLE);
+    let known = kind == KIND_GAIN
+        || (cfg!(feature = "paper") && kind == KIND_PAPER)
+        || (cfg!(feature = "robust") && kind == KIND_ROBUST)
+        || (cfg!(feature = "cycle") && kind == KIND_CYCLE);
     if magic != MAGIC ^ (slot as usize as u32) || !known {
         return Err(ImmStatus::IMM_NOT_INITIALIZED);
     }
@@ -1532,6 +1583,7 @@ fn status_bits_saturation(s: Saturation) -> u32 {
 }
 
 /// The pressure-limit and solver bits of a constrained tracker's status.
+#[cfg(any(feature = "robust", feature = "cycle"))]
 fn solver_bits(s: &ConstrainedStatus<imm_real>) -> u32 {
     let mut status = 0;
     if s.pressure_limited {
@@ -1550,8 +1602,28 @@ fn solver_bits(s: &ConstrainedStatus<imm_real>) -> u32 {
 fn tick(slot: &mut Slot, y: &[imm_real; 4], t: imm_real) -> ImmOutput {
     let y = SVector::<imm_real, 4>::from(*y);
     let sample = slot.profile.sample(t);
-    if slot.kind == KIND_PAPER {
-        // SAFETY: kind KIND_PAPER is only written with the `paper` field (`build`).
+    match slot.kind {
+        #[cfg(feature = "paper")]
+        KIND_PAPER => tick_paper(slot, &y, &sample),
+        #[cfg(feature = "cycle")]
+        KIND_CYCLE => tick_cycle(slot, &y, t),
+        #[cfg(feature = "robust")]
+        KIND_ROBUST => tick_robust(slot, &y, t),
+        _ => tick_gain(slot, &y, &sample),
+    }
+}
+
+#[cfg(feature = "paper")]
+fn tick_paper(
+    slot: &mut Slot,
+    y: &SVector<imm_real, 4>,
+    sample: &reference::FlatSample<imm_real>,
+) -> ImmOutput {
+    let y = *y;
+    let sample = *sample;
+    {
+        // SAFETY: kind KIND_PAPER is only written with the `paper` field (`build`); the caller
+        // dispatched on it.
         let c = unsafe { &mut slot.body.paper };
         let r = c.reference(&sample);
         let o = c.update(&y, &r);
@@ -1570,8 +1642,18 @@ fn tick(slot: &mut Slot, y: &[imm_real; 4], t: imm_real) -> ImmOutput {
             status,
             phase: IMM_PHASE_NONE,
         }
-    } else if slot.kind == KIND_GAIN {
-        // SAFETY: kind KIND_GAIN is only written with the `gain` field (`build`).
+    }
+}
+
+fn tick_gain(
+    slot: &mut Slot,
+    y: &SVector<imm_real, 4>,
+    sample: &reference::FlatSample<imm_real>,
+) -> ImmOutput {
+    let (y, sample) = (*y, *sample);
+    {
+        // SAFETY: the caller dispatched every other compiled kind; the remaining accepted
+        // kind (`slot_mut`) is KIND_GAIN, only written with the `gain` field (`build`).
         let c = unsafe { &slot.body.gain };
         let o = c.update(&y, &sample);
         let x = o.x_ref;
@@ -1583,8 +1665,15 @@ fn tick(slot: &mut Slot, y: &[imm_real; 4], t: imm_real) -> ImmOutput {
             status: o.status,
             phase: IMM_PHASE_NONE,
         }
-    } else if slot.kind == KIND_CYCLE {
-        // SAFETY: kind KIND_CYCLE is only written with the `cycle` field (`build_cycle`).
+    }
+}
+
+#[cfg(feature = "cycle")]
+fn tick_cycle(slot: &mut Slot, y: &SVector<imm_real, 4>, t: imm_real) -> ImmOutput {
+    let y = *y;
+    {
+        // SAFETY: kind KIND_CYCLE is only written with the `cycle` field (`build_cycle`); the
+        // caller dispatched on it.
         let c = unsafe { &mut slot.body.cycle };
         let o = c.update(&y, t);
         let mut status = status_bits_saturation(o.saturation);
@@ -1600,9 +1689,15 @@ fn tick(slot: &mut Slot, y: &[imm_real; 4], t: imm_real) -> ImmOutput {
             Phase::Done => (IMM_PHASE_DONE, o.hold_reference),
         };
         ImmOutput { u: o.u, u_ff: 0.0, u_unsat: o.u, x_ref: [0.0, p_hold, 0.0, 0.0], status, phase }
-    } else {
-        // SAFETY: any other kind that `slot_mut` accepts is KIND_ROBUST, only written with
-        // the `robust` field (`build`).
+    }
+}
+
+#[cfg(feature = "robust")]
+fn tick_robust(slot: &mut Slot, y: &SVector<imm_real, 4>, t: imm_real) -> ImmOutput {
+    let y = *y;
+    {
+        // SAFETY: kind KIND_ROBUST is only written with the `robust` field (`build`); the
+        // caller dispatched on it.
         let c = unsafe { &mut slot.body.robust };
         let o = c.update(&y, &slot.profile, t);
         let s = o.status;
@@ -1676,17 +1771,18 @@ pub unsafe extern "C" fn imm_reset(mem: *mut c_void) -> ImmStatus {
         Ok(s) => s,
         Err(s) => return s,
     };
-    if slot.kind == KIND_PAPER {
+    match slot.kind {
         // SAFETY: kind KIND_PAPER is only written with the `paper` field.
-        unsafe { slot.body.paper.reset() };
-    } else if slot.kind == KIND_GAIN {
-        // the gain law has no state
-    } else if slot.kind == KIND_CYCLE {
+        #[cfg(feature = "paper")]
+        KIND_PAPER => unsafe { slot.body.paper.reset() },
         // SAFETY: kind KIND_CYCLE is only written with the `cycle` field.
-        unsafe { slot.body.cycle.reset() };
-    } else {
-        // SAFETY: the other accepted kind, KIND_ROBUST, is only written with `robust`.
-        unsafe { slot.body.robust.reset() };
+        #[cfg(feature = "cycle")]
+        KIND_CYCLE => unsafe { slot.body.cycle.reset() },
+        // SAFETY: kind KIND_ROBUST is only written with the `robust` field.
+        #[cfg(feature = "robust")]
+        KIND_ROBUST => unsafe { slot.body.robust.reset() },
+        // the gain law (the remaining accepted kind) has no state
+        _ => {}
     }
     ImmStatus::IMM_OK
 }
