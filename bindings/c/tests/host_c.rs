@@ -233,3 +233,119 @@ fn c_program_runs_an_exported_robust_design() {
     let rel = (c_rmse - rust).abs() / rust;
     assert!(rel <= RMSE_REL_TOL, "C {c_rmse:e} vs Rust {rust:e}");
 }
+
+/// What `host_cycle.c` prints, or the Rust f64 cycle computes the same way: ticks, the first
+/// tick not filling, the command RMS \[V\], the end pressure \[Pa\] and the RMS of the pressure
+/// error to the holding reference over the holding ticks \[Pa\].
+#[derive(Debug)]
+struct CycleResult {
+    ticks: u64,
+    first_hold: u64,
+    values: [f64; 3],
+}
+
+fn run_cycle_program(exe: &Path, args: &[&str]) -> CycleResult {
+    let o = Command::new(exe).args(args).output().expect("run host_cycle");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}\n{stdout}{}", o.status, String::from_utf8_lossy(&o.stderr));
+    print!("{stdout}");
+    let line = stdout.lines().find(|l| l.starts_with("RESULT ")).expect("RESULT line");
+    let field = |key: &str| -> String {
+        line.split_whitespace()
+            .find_map(|kv| kv.strip_prefix(key))
+            .unwrap_or_else(|| panic!("no {key} in {line}"))
+            .to_string()
+    };
+    CycleResult {
+        ticks: field("ticks=").parse().unwrap(),
+        first_hold: field("first_hold=").parse().unwrap(),
+        values: ["u_rms=", "p_end=", "hold_rms="].map(|k| field(k).parse().unwrap()),
+    }
+}
+
+/// The loop of `host_cycle.c` on imm-core's `CycleController20` in f64 (the plate cycle on
+/// the default axis with `FL = 0`, the fill designed as `fill`).
+fn rust_cycle(fill: imm_core::control::ConstrainedDesign<f64>) -> CycleResult {
+    use imm_core::control::{
+        CycleController20, CycleDesign, DEFAULT_STROKE_DELTA, HoldDesign, Phase, SwitchoverDesign,
+    };
+    use imm_core::{InjectionPlant, MeltModel, ProcessParams, Stage, VelocityProfile};
+    let axis = imm_core::ImmServo::new(imm_core::ImmParams { fl: 0.0, ..Default::default() })
+        .expect("axis");
+    let st = [Stage { velocity: 0.06, stroke: 0.040 }, Stage { velocity: 0.03, stroke: 0.025 }];
+    let profile = VelocityProfile::multi_stage(&st, 0.03, false).expect("profile");
+    let design = CycleDesign {
+        fill,
+        process: ProcessParams::default(),
+        switchover: SwitchoverDesign { stroke: Some(0.062), pressure: None, time: None },
+        hold: HoldDesign::new(&[(3.0e6, 0.5)], 0.03).expect("hold"),
+        stroke_delta: DEFAULT_STROKE_DELTA,
+    };
+    let mut c = CycleController20::new(axis, profile, design).expect("cycle");
+    let melt = MeltModel::new(ProcessParams::default(), 0.084).expect("melt");
+    let plant = InjectionPlant::new(axis, melt);
+    let mut x = plant.rest_state(0.0);
+    let ts = 5e-4;
+    let (mut su, mut sp, mut ticks, mut hold, mut first_hold) = (0.0, 0.0, 0u64, 0u64, 0u64);
+    for k in 0..6000u64 {
+        let t = ts * f64::from(k as f32);
+        let o = c.update(&nalgebra::Vector4::new(x[0], x[1], x[2], x[3]), t);
+        ticks += 1;
+        su += o.u * o.u;
+        if o.phase != Phase::Fill && first_hold == 0 {
+            first_hold = k;
+        }
+        match o.phase {
+            Phase::Hold => {
+                sp += (x[1] - o.hold_reference) * (x[1] - o.hold_reference);
+                hold += 1;
+            }
+            Phase::Done => break,
+            Phase::Fill => {}
+        }
+        let u = nalgebra::Vector1::new(o.u);
+        for _ in 0..5 {
+            x = imm_core::rk4_step(&plant, &x, &u, ts / 5.0);
+        }
+    }
+    let values = [(su / ticks as f64).sqrt(), x[1], (sp / hold as f64).sqrt()];
+    CycleResult { ticks, first_hold, values }
+}
+
+fn assert_cycle_equal(c: &CycleResult, r: &CycleResult, what: &str) {
+    println!("{what}: C {c:?}, Rust f64 {r:?}");
+    assert_eq!((c.ticks, c.first_hold), (r.ticks, r.first_hold), "{what}");
+    for (a, b) in c.values.iter().zip(&r.values) {
+        assert!((a - b).abs() <= RMSE_REL_TOL * b.abs(), "{what}: C {a:e} vs Rust {b:e}");
+    }
+}
+
+/// The Rust firmware's cycle scenario as a C program (`host_cycle.c`), designed on the target
+/// and from the exported cycle design of [`MACHINE`] (not shipped; `IMM_CYCLE_DESIGN` of
+/// `imm-sim design --emit c`), equals imm-core's f64 `CycleController20` on the same loop:
+/// ticks, switchover tick, command RMS, end pressure and holding-pressure error to 1e-9
+/// relative.
+#[test]
+fn c_program_runs_the_cycle() {
+    use imm_core::control::ConstrainedDesign;
+    use imm_sim::design_export::{self, Emit};
+    let exe = compile("tests/host_cycle.c", "host_cycle");
+    let on_target = run_cycle_program(&exe, &[]);
+    let fill =
+        ConstrainedDesign { reanchor_position: false, ..ConstrainedDesign::with_period(5e-4) };
+    assert_cycle_equal(&on_target, &rust_cycle(fill), "designed on target");
+
+    let m = design_export::parse(MACHINE, "<host-test>", "host-test").expect("machine");
+    let e = design_export::design(&m).expect("design");
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("exported_cycle");
+    std::fs::create_dir_all(&dir).expect("tmp dir");
+    let header = dir.join("design.h");
+    std::fs::write(&header, design_export::emit(&e, Emit::C).expect("emit")).expect("write");
+    let define = format!("-DIMM_DESIGN_FILE=\"{}\"", header.display());
+    let exe = compile_with("tests/host_cycle.c", "host_cycle_stored", &[define]);
+    let stored = run_cycle_program(&exe, &["stored"]);
+    let mut rcfg = m.robust.expect("robust machine");
+    rcfg.model.fl = 0.0;
+    let c = design_export::constrained_tracker(&rcfg).expect("fill tracker");
+    assert_cycle_equal(&stored, &rust_cycle(*c.design()), "exported machine");
+}
