@@ -15,8 +15,9 @@
 //! Run: `cargo run --release --example firmware_reference` (with `IMM_MACHINE=...` for another
 //! machine)
 //!
-//! Output: the machine, `HOST machine hash=<FNV-1a 64 of the file, hex> ts=<s> name=<name>`
-//! (the firmware prints the same `MACHINE` line), then one line per policy and precision:
+//! Output: the machine, `HOST machine hash=<FNV-1a 64 of the file, hex> digest=<FNV-1a 64 of
+//! the Machine's Debug text> ts=<s> name=<name>` (the firmware prints the same `MACHINE` line,
+//! its digest computed by build.rs), then one line per policy and precision:
 //! `HOST policy=<name> precision=<f64|f32> rmse_v=<m/s> ticks=<n> sat=<n> are_fail=<n>`
 //! (for the cycle, `rmse_v` is the fill velocity RMSE against the profile over stroke)
 
@@ -207,7 +208,12 @@ fn main() {
         std::process::exit(2);
     };
     println!("machine: {} ({shown})", sim.name);
-    println!("HOST machine hash={:016x} ts={} name={}", sim.hash, m.ts, sim.name);
+    // The digest of the machine's values, as build.rs computes it for the firmware's line.
+    let digest = imm_sim::design_export::fnv1a64(format!("{m:?}").as_bytes());
+    println!(
+        "HOST machine hash={:016x} digest={digest:016x} ts={} name={}",
+        sim.hash, m.ts, sim.name
+    );
     let mut ok = true;
     for &policy in POLICIES {
         match (run_policy::<f64>(policy, &m, &timing), run_policy::<f32>(policy, &m, &timing)) {

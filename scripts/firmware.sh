@@ -194,15 +194,20 @@ step "checks"
 kv() { sed -n "s/.* $1=\([^ ]*\).*/\1/p" <<<"$2"; }
 SUMMARY=()
 # Both programs ran the same machine: the FNV-1a hash of the machine file's bytes that each
-# image's build.rs read equals the one the host reference read.
+# image's build.rs read equals the one the host reference read, and so does the digest of the
+# values each read from it (build.rs's own parser, imm-sim's in the host reference).
 HOST_MACHINE=$(grep '^HOST machine ' <<<"$HOST_OUT" || true)
 HOST_HASH=$(kv hash " $HOST_MACHINE")
+HOST_DIGEST=$(kv digest " $HOST_MACHINE")
 [ -n "$HOST_HASH" ] || fail "no HOST machine line from the host reference"
 while read -r img line; do
     [ -n "$line" ] || continue
     h=$(kv hash " $line")
+    d=$(kv digest " $line")
     [ "$h" = "$HOST_HASH" ] ||
         fail "$img: firmware built for machine hash $h, host reference ran $HOST_HASH (IMM_MACHINE changed between the builds?)"
+    [ "$d" = "$HOST_DIGEST" ] ||
+        fail "$img: build.rs read the machine as digest $d, the host reference (imm-sim's parser) as $HOST_DIGEST"
 done <"$MACHINES"
 for img in "${IMAGES[@]}"; do
     grep -q "^${img%%|*} MACHINE " "$MACHINES" || fail "${img%%|*}: no MACHINE line from the firmware"

@@ -522,16 +522,17 @@ fn main() -> ! {
 }
 
 /// Prints the machine the firmware was built for: its file and the `MACHINE` line (hash of
-/// the file, control period, name) that scripts/firmware.sh compares with the host
-/// reference's. After the runs and not inlined into `main`: an instruction executed before a
+/// the file, digest of the values build.rs read from it, control period, name) that
+/// scripts/firmware.sh compares with the host reference's. After the runs and not inlined into `main`: an instruction executed before a
 /// run shifts the phase of the SysTick samples against the measured calls (see
 /// `SysTickMeter`), and with it the last digits of the averaged instruction counts.
 #[inline(never)]
 fn print_machine() {
     hprintln!("machine: {} ({})", consts::MACHINE_NAME, consts::MACHINE_FILE);
     hprintln!(
-        "MACHINE hash={:016x} ts={} name={}",
+        "MACHINE hash={:016x} digest={:016x} ts={} name={}",
         consts::MACHINE_HASH,
+        consts::MACHINE_DIGEST,
         TIMING.ts,
         consts::MACHINE_NAME
     );
