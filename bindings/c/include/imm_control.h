@@ -1116,10 +1116,11 @@ enum ImmStatus imm_init_robust_stored(void *mem,
 
  Interrupt context: no allocation, no lock, no system call, bounded time (one Riccati
  solve or refinement for the paper designs, at most the design's ADMM iterations for the
- robust one).
+ robust one and the cycle's fill, one matrix-vector product for the gain law).
 
  # Safety
- `mem` was initialised by `imm_init` at this address (or is null / any buffer of at least
+ `mem` was initialised by `imm_init`, `imm_init_robust_stored`, `imm_init_cycle` or
+ `imm_init_cycle_stored` at this address (or is null / any buffer of at least
  `imm_controller_size()` readable bytes, which is rejected unless it carries the magic);
  `y` is null or points to 4 readable `imm_real`; `out` is null or points to one writable
  `ImmOutput`. The controller is not used by another call at the same time.
