@@ -586,9 +586,29 @@ proptest! {
         let mem = buf.at(0);
         let bad_mem = buf.at(offset);
         let size = imm_controller_size();
+        // misaligned copies of the cycle configuration and the stored cycle design
+        let mut words = vec![0u64; (size_of::<ImmCycleConfig>() + size_of::<ImmCycleDesign>()) / 8 + 4];
+        let base = words.as_mut_ptr().cast::<u8>();
+        let cc_at = base.wrapping_add(offset);
+        let d_at = base.wrapping_add(8 + offset + size_of::<ImmCycleConfig>());
+        // SAFETY: both copies fit in `words` (8 bytes of slack each).
+        unsafe {
+            ptr::copy_nonoverlapping((&raw const cc).cast::<u8>(), cc_at, size_of::<ImmCycleConfig>());
+            ptr::copy_nonoverlapping((&raw const d).cast::<u8>(), d_at, size_of::<ImmCycleDesign>());
+        }
+        let (cc_mis, d_mis) = (cc_at.cast::<ImmCycleConfig>(), d_at.cast::<ImmCycleDesign>());
+        let d_is_misaligned = d_mis.align_offset(align_of::<ImmCycleDesign>()) != 0;
         let r = catch_unwind(move || {
             let mut bad = 0;
             let mut x = [0.0 as imm_real; 8];
+            // SAFETY: misaligned pointers are rejected before any read.
+            unsafe {
+                assert_eq!(imm_init_cycle(mem, size, &cfg, cc_mis, &mut bad), ImmStatus::IMM_BAD_ALIGNMENT);
+                assert_eq!(imm_injection_plant_rest_state(&cfg, cc_mis, 0.0, x.as_mut_ptr(), 6), ImmStatus::IMM_BAD_ALIGNMENT);
+                if d_is_misaligned {
+                    assert_eq!(imm_init_cycle_stored(mem, size, &cfg, &cc, d_mis, &mut bad), ImmStatus::IMM_BAD_ALIGNMENT);
+                }
+            }
             let xm = x.as_mut_ptr().cast::<u8>().wrapping_add(offset).cast::<imm_real>();
             // SAFETY: null, misaligned (rejected before any access) or valid pointers; `x`
             // has room for 8 values.
