@@ -27,16 +27,18 @@ RUST_ELF=${CARGO_TARGET_DIR:-$FW/target}/thumbv7em-none-eabihf/release/imm-firmw
 REPORT=$ROOT/target/firmware-c-report.txt
 QEMU_TIMEOUT=${QEMU_TIMEOUT:-120}
 
-# name | cargo features of imm-control-c (besides panic-handler) | C defines | Rust image args
+# name | cargo features of imm-control-c (besides panic-handler) | C defines (policies) | the
+# Rust firmware's image of the same policies (its cargo arguments).
+# The image constrained runs no frozen_gain: imm_init (which the fixed gain goes through)
+# links every design the library was built with, and with `robust` that includes the robust
+# design on the target (the DARE of the filter, ConstrainedTracker::new), which the image,
+# loading exported constants, does not need (measured: 147,780 B of flash with it, 48,420 B
+# without). frozen_gain runs in the images main and cycle.
 IMAGES=(
-    "main|paper|-DFW_PAPER|"
+    "main|paper|-DFW_GAIN -DFW_PAPER|"
     "constrained|robust|-DFW_ROBUST|--no-default-features --features constrained"
+    "cycle|cycle|-DFW_GAIN -DFW_CYCLE|--no-default-features --features cycle"
 )
-if ! grep -q '^paper *=' "$ROOT/bindings/c/Cargo.toml"; then
-    # A library without design features: one image with every design.
-    IMAGES=("all||-DFW_PAPER -DFW_ROBUST|")
-    RUST_IMAGES=("main|" "constrained|--no-default-features --features constrained")
-fi
 
 # Budgets of scripts/firmware.sh (issue 7).
 BUDGET_EVERY_TICK=120000 # instructions per controller tick
@@ -45,6 +47,18 @@ BUDGET_CONSTRAINED=60000
 BUDGET_CYCLE=60000
 BUDGET_FLASH=$((96 * 1024))
 BUDGET_STACK=$((16 * 1024))
+
+# The cycle's rmse_v (the fill velocity error against the profile over stroke) is compared to
+# TOL_CYCLE_REL relative, its other figures (ticks, sat, are_fail, switchover_y, hold_rmse,
+# hold_overshoot) to the printed digits. Reason: the C API has no VelocityProfile::
+# time_at_stroke, so the C firmware inverts the profile's position by bisection through
+# imm_reference_state (src/main.c profile_velocity_at_stroke); where the f32 position is flat
+# at the float resolution (the blends) the two inversions pick different times of the same
+# f32 position, and the profile velocity there differs by up to 7.1e-7 m/s (measured on a
+# 13 um grid of the plate cycle's stroke, 109 of 4769 points differ). Measured effect on the
+# rmse_v: 2.5e-5 relative; TOL_CYCLE_REL = 1e-4 holds it with a 4x margin. The controller and
+# the plant are checked exactly by the other figures.
+TOL_CYCLE_REL=${TOL_CYCLE_REL:-1e-4}
 
 # The C firmware's flags: the library's ABI (eabihf: floats in FPU registers, single-precision
 # FPU of the M4F), IMM_TARGET_NONE (imm_real = float), no host library (the Rust library
@@ -193,15 +207,9 @@ for img in "${IMAGES[@]}"; do
     IFS='|' read -r name features defines _ <<<"$img"
     c_image "$name" "$features" "$defines"
 done
-if [ -z "${RUST_IMAGES+x}" ]; then
-    RUST_IMAGES=()
-    for img in "${IMAGES[@]}"; do
-        IFS='|' read -r name _ _ rargs <<<"$img"
-        RUST_IMAGES+=("$name|$rargs")
-    done
-fi
-for img in "${RUST_IMAGES[@]}"; do
-    rust_image "${img%%|*}" "${img#*|}"
+for img in "${IMAGES[@]}"; do
+    IFS='|' read -r name _ _ rargs <<<"$img"
+    rust_image "$name" "$rargs"
 done
 
 step "checks"
@@ -219,6 +227,15 @@ while read -r img line; do
     if [ -z "$rust_line" ]; then
         fail "$pol ($img): no RESULT line of the Rust firmware"
         verdict="no Rust line"
+    elif [ "$pol" = cycle ]; then
+        for f in ticks sat are_fail switchover_y hold_rmse hold_overshoot; do
+            [ "$(kv $f "$line")" = "$(kv $f "$rust_line")" ] ||
+                fail "cycle ($img): $f $(kv $f "$line"), the Rust firmware's $(kv $f "$rust_line")"
+        done
+        read -r ok rel <<<"$(awk -v a="$rmse" -v b="$rrmse" -v r="$TOL_CYCLE_REL" \
+            'BEGIN { d = (a - b) / b; if (d < 0) d = -d; printf "%d %.2g\n", (d <= r), d }')"
+        verdict="relative difference $rel <= $TOL_CYCLE_REL; switchover_y, hold_rmse, hold_overshoot equal"
+        [ "$ok" = 1 ] || { fail "cycle ($img): rmse_v $rmse vs the Rust firmware's $rrmse: $rel > $TOL_CYCLE_REL relative"; verdict="DIFFERENT"; }
     elif [ "$rmse" != "$rrmse" ] || [ "$ticks" != "$rticks" ]; then
         fail "$pol ($img): rmse_v $rmse over $ticks ticks, the Rust firmware's f32 line $rrmse over $rticks"
         verdict="DIFFERENT"
