@@ -79,13 +79,18 @@ fail() { FAILS+=("$*"); printf 'FAIL: %s\n' "$*"; }
 
 step "toolchain"
 rustup target add thumbv7em-none-eabihf
-if ! command -v arm-none-eabi-gcc >/dev/null || ! command -v qemu-system-arm >/dev/null ||
-    ! command -v arm-none-eabi-size >/dev/null; then
-    SUDO=""
-    if [ "$(id -u)" != 0 ] && command -v sudo >/dev/null; then SUDO=sudo; fi
-    $SUDO apt-get update
-    $SUDO apt-get install -y --no-install-recommends gcc-arm-none-eabi binutils-arm-none-eabi \
-        qemu-system-arm
+SUDO=""
+if [ "$(id -u)" != 0 ] && command -v sudo >/dev/null; then SUDO=sudo; fi
+APT_UPDATED=""
+apt_install() {
+    [ -n "$APT_UPDATED" ] || { $SUDO apt-get update; APT_UPDATED=1; }
+    $SUDO apt-get install -y "$@"
+}
+# The compiler without its recommended newlib (the firmware links no C library).
+command -v arm-none-eabi-gcc >/dev/null || apt_install --no-install-recommends gcc-arm-none-eabi
+# QEMU and binutils as scripts/firmware.sh installs them.
+if ! command -v qemu-system-arm >/dev/null || ! command -v arm-none-eabi-size >/dev/null; then
+    apt_install qemu-system-arm binutils-arm-none-eabi
 fi
 arm-none-eabi-gcc --version | head -n 1
 qemu-system-arm --version | head -n 1
@@ -171,7 +176,7 @@ c_image() {
         printf '%s\n' "$SIZES" | awk 'NR<=2 || $1 ~ /^\.(vector_table|text|rodata|data|bss)$/'
         printf 'flash = .text + .rodata + .data = %d + %d + %d = %d bytes (%s KiB; + .vector_table %d); of it the C objects (code, the exported design constants) %d bytes, the library (controller, plant, compiler builtins) %d bytes\n' \
             "$TEXT" "$RODATA" "$DATA" "$FLASH" "$(kib "$FLASH")" "$VT" "$CCODE" "$((FLASH - CCODE))"
-        printf 'RAM   = .data + .bss + peak stack = %d + %d + %d = %d bytes (%s KiB; .bss holds the 8 KiB controller buffer)\n' \
+        printf 'RAM   = .data + .bss + peak stack = %d + %d + %d = %d bytes (%s KiB; .bss holds the controller buffer, MEM_BYTES of src/main.c)\n' \
             "$DATA" "$BSS" "$PEAK" "$RAM" "$(kib "$RAM")"
     )
     printf '%s\n' "$SIZE_REPORT"

@@ -25,9 +25,9 @@ RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps
 step "no_std core for thumbv7em-none-eabihf (imm-core alone)"
 cargo build -p imm-core --release --target thumbv7em-none-eabihf
 
-step "C ABI: the committed header matches the code; the static library for thumbv7em-none-eabihf"
+step "C ABI: the committed header matches the code; the C firmware under QEMU (static library for thumbv7em-none-eabihf, RMSE vs the Rust firmware, budgets)"
 bash scripts/c_header_check.sh
-cargo build -p imm-control-c --release --target thumbv7em-none-eabihf
+bash scripts/firmware_c.sh
 
 step "drive firmware under QEMU (Cortex-M4F, f32): RMSE vs host, instruction and size budgets"
 bash scripts/firmware.sh

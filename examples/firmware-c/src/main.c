@@ -263,7 +263,7 @@ static const Policy POLICIES[] = {
 #define N_POLICIES (sizeof POLICIES / sizeof POLICIES[0])
 
 /* Controller memory: static, aligned to 16 (checked against imm_controller_align). */
-#define MEM_BYTES 16384u
+#define MEM_BYTES 4096u
 static _Alignas(16) unsigned char mem[MEM_BYTES];
 
 typedef struct Result {
