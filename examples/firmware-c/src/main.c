@@ -10,7 +10,8 @@
  * tick's reference state (ImmOutput::x_ref) are sampled there, before the command is applied.
  * RMSE = sqrt(sum of squares / TICKS), the sums compensated (Kahan) in f32, as scenario.rs.
  * Compiled with -ffp-contract=off: the same IEEE-754 operations in the same order as the Rust
- * firmware, so the velocity RMSE agrees with its f32 line to the printed digits.
+ * firmware, so the velocity RMSE agrees with its f32 line to the printed digits (the cycle's
+ * fill RMSE to 1e-4 relative: see profile_velocity_at_stroke).
  *
  * Policies (per image: the script defines FW_GAIN, FW_PAPER, FW_ROBUST, FW_CYCLE for those the
  * image's library was built with):
