@@ -290,6 +290,57 @@ impl<T: Real> MeltModel<T> {
         [melt[0] + k2[0] * ts, melt[1] + k2[1] * ts]
     }
 
+    /// The same model with both flow resistances `r0, r1` scaled by `k` \[-\] (the model
+    /// unchanged unless `k` is finite and > 0): the controller's model with its resistance
+    /// identified online ([`CycleController`](crate::control::CycleController)). Two
+    /// multiplications; everything else of the model is kept.
+    #[inline]
+    pub fn with_resistance_scale(&self, k: T) -> Self {
+        let mut m = *self;
+        if k.finite() && k > T::zero() {
+            m.p.r0 = self.p.r0 * k;
+            m.p.r1 = self.p.r1 * k;
+        }
+        m
+    }
+
+    /// The sensitivities of the melt pressure to the logs of a common scale `k_r` of both flow
+    /// resistances and a scale `k_b` of the bulk modulus, `s = [d p_m / d ln k_r,
+    /// d p_m / d ln k_b]` \[Pa\], advanced over `ts` \[s\] at the screw position `y` \[m\] and
+    /// velocity `v` \[m/s\] from the melt state `melt` (module docs):
+    ///
+    /// ```text
+    /// s_r' = -(beta_m / (V_s R)) s_r + (beta_m / V_s) q
+    /// s_b' = -(beta_m / (V_s R)) s_b + (beta_m / V_s) (A_s v - q) + (beta_m / V_s) p_c / R
+    /// ```
+    ///
+    /// (the derivatives of the compression equation with respect to `ln k`: its flow term
+    /// `-beta_m q / V_s` has `q` proportional to `1/k_r`, the whole right-hand side is
+    /// proportional to `beta_m` and so is `p_c`; the `p_m A_s v` term, the antechamber's
+    /// shrinking and the delivered volume's dependence on `k` are dropped). Implicit Euler,
+    /// `s_next = (s + ts src) / (1 + ts beta_m / (V_s R))`: unconditionally stable. In a
+    /// steady flow into the filling cavity `s_r` settles at `R q = p_m - p_c` (the steady
+    /// pressure's own sensitivity) and `s_b` at 0: the bulk modulus shows only in transients
+    /// (and in the full cavity's `p_c`). A non-finite entry keeps that entry of `s`.
+    #[inline]
+    pub fn sensitivity_step(&self, y: T, v: T, melt: [T; 2], s: [T; 2], ts: T) -> [T; 2] {
+        let (p_m, v_f) = (melt[0], melt[1]);
+        let g = self.p.beta_m / self.vs(y);
+        let r = self.resistance(v_f);
+        let pc = self.pc(v_f);
+        let q = (p_m - pc) / r;
+        let den = T::one() + ts * g / r;
+        let src = [g * q, g * (self.p.a_s * v - q + pc / r)];
+        let mut out = s;
+        for i in 0..2 {
+            let next = (s[i] + ts * src[i]) / den;
+            if next.finite() {
+                out[i] = next;
+            }
+        }
+        out
+    }
+
     /// The force of the melt on the screw `F = a_s p_m` \[N\], `melt = [p_m, v_f]`.
     #[inline]
     pub fn force(&self, melt: [T; 2]) -> T {
@@ -570,5 +621,83 @@ mod tests {
         let half = m.step(y + v * 5e-4, v, m.step(y, v, x0, 5e-4), 5e-4);
         let e2 = (half[0] - fine[0]).abs();
         assert!(e2 > 0.0 && e1 / e2 > 3.0 && e1 / e2 < 5.0, "e1 {e1} e2 {e2}");
+    }
+
+    /// The sensitivities' approximation (the `p_m A_s v` term, the shrinking antechamber and
+    /// the delivered volume's dependence on the scale dropped) against central differences
+    /// of the model itself, as a fraction of the largest sensitivity on the run, for
+    /// `[s_r, s_b]`: measured 0.82 % and 4.95 % (the dropped terms weigh most in the
+    /// compression transients that make `s_b`), about twice that allowed.
+    const SENSITIVITY_TOL: [f64; 2] = [0.02, 0.10];
+    /// The steady sensitivities against `[p_m, 0]`, as a fraction of `p_m`: measured 0.34 %
+    /// and 0.16 % after 0.2 s (the dropped `p_m A_s v` term is `p_m / beta_m` = 0.5 % of the
+    /// compression term).
+    const STEADY_SENSITIVITY_TOL: f64 = 0.01;
+
+    #[test]
+    fn resistance_scale_and_sensitivities() {
+        let m = model();
+        let d = ProcessParams::<f64>::default();
+        let k = m.with_resistance_scale(1.3);
+        assert_eq!((k.params().r0, k.params().r1), (1.3 * d.r0, 1.3 * d.r1));
+        assert_eq!(k.params().beta_m, d.beta_m);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert_eq!(m.with_resistance_scale(bad), m);
+        }
+        // From rest: 30 mm/s for 60 ms, then 60 mm/s for 60 ms (0.5 ms steps, the cavity
+        // filling from 0): the sensitivities along the nominal run against central
+        // differences of runs with the resistance or the bulk modulus scaled by 1 +- 1e-3.
+        let ts = 5e-4;
+        let eps: f64 = 1e-3;
+        let beta = |f: f64| {
+            let mut p = d;
+            p.beta_m *= f;
+            MeltModel::new(p, 0.07).unwrap()
+        };
+        let runs = [
+            m.with_resistance_scale(1.0 + eps),
+            m.with_resistance_scale(1.0 - eps),
+            beta(1.0 + eps),
+            beta(1.0 - eps),
+        ];
+        let mut x = [[0.0; 2]; 4];
+        let mut nom = [0.0; 2];
+        let mut s = [0.0; 2];
+        let (mut worst, mut largest) = ([0.0f64; 2], [0.0f64; 2]);
+        let mut y = 0.0;
+        for i in 0..240 {
+            let v = if i < 120 { 0.03 } else { 0.06 };
+            s = m.sensitivity_step(y, v, nom, s, ts);
+            nom = m.step(y, v, nom, ts);
+            for (xr, mr) in x.iter_mut().zip(&runs) {
+                *xr = mr.step(y, v, *xr, ts);
+            }
+            y += v * ts;
+            let fd = [
+                (x[0][0] - x[1][0]) / (2.0 * eps.ln_1p()),
+                (x[2][0] - x[3][0]) / (2.0 * eps.ln_1p()),
+            ];
+            for j in 0..2 {
+                worst[j] = worst[j].max((s[j] - fd[j]).abs());
+                largest[j] = largest[j].max(fd[j].abs());
+            }
+        }
+        for j in 0..2 {
+            let tol = SENSITIVITY_TOL[j];
+            assert!(worst[j] <= tol * largest[j], "{j}: {worst:?} of {largest:?}");
+        }
+        // steady flow: s_r settles at p_m - p_c (= p_m while filling), s_b at 0
+        let (ys, vs) = (0.03, 0.03);
+        let mut st = [8.0e6, 0.4 * d.v_c];
+        let mut ss = [0.0; 2];
+        for _ in 0..400 {
+            ss = m.sensitivity_step(ys, vs, st, ss, ts);
+            st = m.step(ys, vs, st, ts);
+        }
+        let pm = st[0];
+        assert!((ss[0] - pm).abs() <= STEADY_SENSITIVITY_TOL * pm, "{ss:?} {pm}");
+        assert!(ss[1].abs() <= STEADY_SENSITIVITY_TOL * pm, "{ss:?} {pm}");
+        // a non-finite input keeps the sensitivity
+        assert_eq!(m.sensitivity_step(ys, vs, [f64::NAN, 0.0], [1.0, 2.0], ts), [1.0, 2.0]);
     }
 }

@@ -10,9 +10,6 @@ use rayon::prelude::*;
 
 /// The velocity target: `fill_velocity_rmse` <= 1 mm/s.
 const FILL_VELOCITY_RMSE_MAX: f64 = 1e-3;
-/// The five-stage cycle's bound off nominal: its worst case measured 1.042 mm/s, above the
-/// target (open; `five_stage_with_pressure_limit_meets_the_targets`); 5 % margin.
-const FIVE_STAGE_OFF_NOMINAL_MAX: f64 = 1.1e-3;
 /// The stage target: each stage change within 0.1 mm of its stroke.
 const STAGE_TOL: f64 = 1e-4;
 /// The switchover target by stroke: within 0.1 mm of the set stroke.
@@ -288,13 +285,16 @@ fn plate_two_stage_meets_the_targets() {
     targets("cycle_plate_two_stage", FILL_VELOCITY_RMSE_MAX);
 }
 
-/// The five-stage cycle with its pressure limit: every target on every case but one, where
-/// the fill velocity RMSE exceeds the 1 mm/s: plant/model `beta_m` x1.3 and R x0.7
-/// with the model off the nominal plant, 1.042 mm/s (the other 15 cases 0.477-0.954 mm/s).
-/// Bounded here at [`FIVE_STAGE_OFF_NOMINAL_MAX`]; open.
+/// The five-stage cycle with its pressure limit: every target on every case, the fill
+/// velocity included. Measured: nominally 0.5521 mm/s outside the limit, at most 0.906 mm/s
+/// over the 16 cases (plant/model `beta_m` x0.7 with the plant off the nominal model: the
+/// exit from the pressure limit into the 100 -> 50 mm/s deceleration, the pump at `u_min`).
+/// Without the controller's resistance identification the worst case was plant/model
+/// `beta_m` x1.3 and `R` x0.7 with the model off the nominal plant, 1.042 mm/s (0.671 with
+/// it).
 #[test]
 fn five_stage_with_pressure_limit_meets_the_targets() {
-    targets("cycle_five_stage_plim", FIVE_STAGE_OFF_NOMINAL_MAX);
+    targets("cycle_five_stage_plim", FILL_VELOCITY_RMSE_MAX);
 }
 
 #[test]

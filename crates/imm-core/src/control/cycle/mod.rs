@@ -89,6 +89,24 @@ impl<T: Real> StrokeIndex<T> for VelocityProfile<T> {
     }
 }
 
+/// Time constant of the online resistance identification \[s\] (see [`CycleController`]):
+/// slower than the melt's own time constants (2-14 ms) and the load estimate's, so that a
+/// velocity change's transient is not taken for a resistance error; fast enough to settle
+/// within the first stage (30 mm/s for 5 mm is 170 ms). 5 ms made the plate cycle with sensor
+/// noise and no velocity sensor track at 7.7 mm/s (the load estimate there averages over tens
+/// of milliseconds).
+const RESISTANCE_ADAPTATION_TIME: f64 = 0.02;
+
+/// Regularisation of the resistance identification \[N\]: below this sensitivity of the
+/// melt force (`A_s s`, at rest and in the first millimetres) the step fades out, so that the
+/// load estimate's noise is not divided by a vanishing sensitivity.
+const RESISTANCE_ADAPTATION_FORCE: f64 = 100.0;
+
+/// Bounds of the identified resistance scale \[-\]: a model more than a factor 2 off is a
+/// wrong model, not a mismatch to be learned; the bound keeps a load estimate disturbed by
+/// something else (a load step, a mass error) from driving the model to absurd values.
+const RESISTANCE_SCALE_BOUNDS: [f64; 2] = [0.5, 2.0];
+
 /// The cycle controller with the default horizon.
 pub type CycleController20<T> = CycleController<T, DEFAULT_HORIZON>;
 
@@ -117,7 +135,29 @@ pub type CycleController20<T> = CycleController<T, DEFAULT_HORIZON>;
 ///    load of the motion the limit allows. Evaluated at the profile's velocity, it would
 ///    make the plan predict a melt pressure rising faster than it does, and the limited
 ///    stretch would turn into a limit cycle between `u_min` and a pulse.
-/// 3. Stage: the profile stage whose entry blend `tau` has reached.
+///    The known load is the model's at the middle of the coming period (`F_j` at
+///    `h = (j + 1/2) ts`): the command is held over the period, and the filter's prediction
+///    over it sees the mean melt force, not the force at its start (a load estimate biased
+///    by `F' ts / 2`, about 50 N on a deceleration from 100 mm/s, otherwise).
+/// 3. Resistance identification: the mismatch of the model's flow resistance is the one
+///    that matters along the whole fill (the melt's viscous load, 16-36 times the axis's own
+///    damping, scales with it), and the load estimate `d`, a random walk, cannot supply its
+///    rate: with `R` 30 % off, every velocity change leaves a velocity error of several mm/s
+///    while `d` catches up (+3.1 mm/s after 60 -> 100 mm/s with the model's `R` 1/0.7 of the
+///    plant's). The controller therefore scales both resistances of its model by `k`,
+///    identified from `d` by a normalised gradient step per filling tick,
+///    `k <- k (1 + (ts / T_a) d phi_r / (phi_r^2 + phi_b^2 + F_0^2))`, with
+///    `phi = A_s [d p_m / d ln k_r, d p_m / d ln k_b]` the model's sensitivities
+///    ([`MeltModel::sensitivity_step`]), `T_a` = 20 ms, `F_0` = 100 N and `k` within
+///    `[0.5, 2]`. The bulk modulus's sensitivity `phi_b` is in the norm only: it is nonzero
+///    in the transients, where the lagging `d` carries the bulk modulus's error too, and fades
+///    the step there; the bulk modulus itself is not identified (only transients excite it,
+///    and from the lagging `d` its estimate went the wrong way in a 30 % case). A steady
+///    filling flow makes `phi_r = A_s (p_m - p_c)`, so `k` converges to the plant's
+///    resistance over the model's within a few `T_a` (0.700 for a model 1/0.7 of the plant's,
+///    1.301 for 1.3); with the cavity full `phi_r` vanishes and `k` stays. `k` restarts at 1
+///    with [`Self::reset`] ([`Self::resistance_scale`]).
+/// 4. Stage: the profile stage whose entry blend `tau` has reached.
 ///
 /// # Switchover
 /// Checked on every filling tick before the fill command ([`Switchover::check`]), on the
@@ -147,20 +187,28 @@ pub type CycleController20<T> = CycleController<T, DEFAULT_HORIZON>;
 ///
 /// | cycle | fill velocity RMSE over stroke | stage error | switchover | hold overshoot | hold RMSE after 50 ms |
 /// |---|---|---|---|---|---|
-/// | plate, 60 mm/s x 40 mm, 30 x 25, 62 mm, 3 MPa x 0.5 s | 0.2532 mm/s | +0.063 mm | +0.0116 mm | 0.271 % | 0.0153 % |
-/// | the same, controller in f32 | 0.2530 mm/s | +0.064 mm | +0.0118 mm | 0.222 % | 0.0349 % |
-/// | plate, `beta_m` and `R` of the plant +-30 % (8 cases) | <= 0.476 mm/s | <= 0.064 mm | <= +0.012 mm | <= 1.16 % | <= 0.021 % |
-/// | five stages with `p_max` 2.6 MPa (30/60/100/50/25 mm/s) | 0.5562 mm/s outside the limit | <= 0.056 mm | +0.0008 mm | 0.355 % | 0.030 % |
-/// | the same, `beta_m` and `R` of the plant +-30 % (8 cases) | <= 0.910 mm/s outside the limit | <= 0.085 mm | <= +0.013 mm | <= 0.91 % | <= 0.034 % |
-/// | pressure switchover at 2.5 MPa | 0.2625 mm/s | 0.063 mm | 2.509 MPa (+0.36 %) | 0.252 % | 0.002 % |
+/// | plate, 60 mm/s x 40 mm, 30 x 25, 62 mm, 3 MPa x 0.5 s | 0.2382 mm/s | +0.064 mm | +0.0117 mm | 0.271 % | 0.0153 % |
+/// | the same, controller in f32 | 0.2383 mm/s | +0.064 mm | +0.0120 mm | 0.222 % | 0.0346 % |
+/// | plate, `beta_m` and `R` of the plant +-30 % (8 cases) | <= 0.585 mm/s | <= 0.073 mm | <= +0.008 mm | <= 1.16 % | <= 0.020 % |
+/// | five stages with `p_max` 2.6 MPa (30/60/100/50/25 mm/s) | 0.5521 mm/s outside the limit | <= 0.056 mm | +0.0003 mm | 0.355 % | 0.030 % |
+/// | the same, `beta_m` and `R` of the plant +-30 % (8 cases) | <= 0.906 mm/s outside the limit | <= 0.093 mm | <= +0.010 mm | <= 0.89 % | <= 0.035 % |
 ///
-/// The five-stage cycle peaks at +0.005 % of `p_max`, at most +0.13 % over the eight process
-/// cases (with the flow resistance 30 % below the model's the limit is not reached).
+/// The five-stage cycle peaks at +0.007 % of `p_max`, at most +0.13 % over the eight process
+/// cases (with the flow resistance 30 % below the model's the limit is not reached). With the
+/// mismatch on either side (`crates/imm-sim/tests/cycle.rs`, 16 cases per shipped cycle) the
+/// fill tracks to <= 0.906 mm/s (five stages), <= 0.585 mm/s (plate, rising hold profile) and
+/// <= 0.581 mm/s (pressure switchover); without the resistance identification the five-stage
+/// cycle's worst case was 1.042 mm/s (model `beta_m` 1/1.3 and `R` 1/0.7 of the plant's; 0.671
+/// with it). The largest remaining errors are where the pump is at `u_min` = 0: leaving the
+/// pressure limit into the deceleration to 50 mm/s (the axis, held at 86 mm/s, meets the
+/// profile's blend at its steepest), and a deceleration after a stage the melt's resistance
+/// makes a high-pressure one.
 ///
 /// Cost per filling tick: the constrained tracker's tick, one [`MeltModel::reference_load`],
-/// one RK2 step of the melt model, two [`VelocityProfile::time_at_stroke`]; per holding tick:
-/// the filter's prediction and correction, the pressure loop (about 30 operations) and the
-/// melt step.
+/// one RK2 step of the melt model, one [`MeltModel::sensitivity_step`] and the
+/// identification step (about 40 operations), two [`VelocityProfile::time_at_stroke`]; per
+/// holding tick: the filter's prediction and correction, the pressure loop (about 30
+/// operations) and the melt step.
 #[derive(Clone, Copy, Debug)]
 pub struct CycleController<T, const N: usize> {
     fill: ConstrainedTracker<T, N>,
@@ -185,6 +233,11 @@ pub struct CycleController<T, const N: usize> {
     estimate: SVector<T, 5>,
     /// The last filling tick's plan was bound by the pressure limit.
     limited: bool,
+    /// The identified scale of the model's flow resistances (1 = the design's).
+    r_scale: T,
+    /// Sensitivities of the model's melt pressure to the logs of its resistance and bulk
+    /// modulus scales \[Pa\] ([`MeltModel::sensitivity_step`]).
+    sens: [T; 2],
 }
 
 impl<T: Real, const N: usize> CycleController<T, N> {
@@ -264,6 +317,8 @@ impl<T: Real, const N: usize> CycleController<T, N> {
             u_prev: base.u_min,
             estimate: SVector::zeros(),
             limited: false,
+            r_scale: T::one(),
+            sens: [T::zero(); 2],
         }
     }
 
@@ -344,10 +399,11 @@ impl<T: Real, const N: usize> CycleController<T, N> {
         out.stage = stage as u8;
         let s0 = self.profile.sample(tau);
         let (v_ref, a_ref) = self.load_velocity(s0.y[1], s0.y[2]);
-        let [f0, f1, f2] = self.melt_model.reference_load(y_seen, v_ref, a_ref, self.melt);
+        let model = self.model();
+        let [f0, f1, f2] = model.reference_load(y_seen, v_ref, a_ref, self.melt);
         let half = c::<T>(0.5);
         let known = move |j: usize| {
-            let h = T::of_f64(j as f64) * ts;
+            let h = (T::of_f64(j as f64) + half) * ts;
             [f0 + (f1 + f2 * h * half) * h, f1 + f2 * h, f2]
         };
         let est = if ok {
@@ -362,7 +418,32 @@ impl<T: Real, const N: usize> CycleController<T, N> {
             out.u = self.u_prev;
             SVector::<T, 5>::new(e.x[0], e.x[1], e.x[2], e.x[3], e.load)
         };
+        if ok {
+            self.identify_resistance(&model, est[4], est[2], est[3]);
+        }
         self.set_estimate(est, out);
+    }
+
+    /// The controller's process model with the identified resistance.
+    fn model(&self) -> MeltModel<T> {
+        self.melt_model.with_resistance_scale(self.r_scale)
+    }
+
+    /// One step of the resistance identification (type docs) from the load estimate `d` \[N\]
+    /// of this tick, then the sensitivities over the period at the stroke `y` \[m\] and the
+    /// velocity `v` \[m/s\].
+    fn identify_resistance(&mut self, model: &MeltModel<T>, d: T, y: T, v: T) {
+        let a_s = model.params().a_s;
+        let [phi_r, phi_b] = [a_s * self.sens[0], a_s * self.sens[1]];
+        let fm = c::<T>(RESISTANCE_ADAPTATION_FORCE);
+        let norm = phi_r * phi_r + phi_b * phi_b + fm * fm;
+        let step = d * phi_r * self.ts / (c::<T>(RESISTANCE_ADAPTATION_TIME) * norm);
+        let k = self.r_scale * (T::one() + step);
+        if k.finite() {
+            let [lo, hi] = RESISTANCE_SCALE_BOUNDS;
+            self.r_scale = clamp(k, c(lo), c(hi));
+        }
+        self.sens = model.sensitivity_step(y, v, self.melt, self.sens, self.ts);
     }
 
     /// The velocity and acceleration the known melt load is evaluated at: the profile's,
@@ -415,7 +496,8 @@ impl<T: Real, const N: usize> CycleController<T, N> {
     fn set_estimate(&mut self, est: SVector<T, 5>, out: &mut CycleOutput<T>) {
         out.estimate = est;
         self.estimate = est;
-        let next = self.melt_model.step(est[2], est[3], self.melt, self.ts);
+        let model = self.model();
+        let next = model.step(est[2], est[3], self.melt, self.ts);
         if next[0].finite() && next[1].finite() {
             self.melt = next;
         }
@@ -434,6 +516,8 @@ impl<T: Real, const N: usize> CycleController<T, N> {
         self.u_prev = self.u_min;
         self.estimate = SVector::zeros();
         self.limited = false;
+        self.r_scale = T::one();
+        self.sens = [T::zero(); 2];
     }
 
     /// The current phase.
@@ -459,6 +543,12 @@ impl<T: Real, const N: usize> CycleController<T, N> {
     /// The controller's process model.
     pub fn melt_model(&self) -> &MeltModel<T> {
         &self.melt_model
+    }
+
+    /// The identified scale of the process model's flow resistances \[-\] (1 at the start of
+    /// a cycle; see the type's docs).
+    pub fn resistance_scale(&self) -> T {
+        self.r_scale
     }
 
     /// The controller's melt state `[p_m (Pa), v_f (m^3)]`.
