@@ -48,17 +48,11 @@ BUDGET_CYCLE=60000
 BUDGET_FLASH=$((96 * 1024))
 BUDGET_STACK=$((16 * 1024))
 
-# The cycle's rmse_v (the fill velocity error against the profile over stroke) is compared to
-# TOL_CYCLE_REL relative, its other figures (ticks, sat, are_fail, switchover_y, hold_rmse,
-# hold_overshoot) to the printed digits. Reason: the C API has no VelocityProfile::
-# time_at_stroke, so the C firmware inverts the profile's position by bisection through
-# imm_reference_state (src/main.c profile_velocity_at_stroke); where the f32 position is flat
-# at the float resolution (the blends) the two inversions pick different times of the same
-# f32 position, and the profile velocity there differs by up to 7.1e-7 m/s (measured on a
-# 13 um grid of the plate cycle's stroke, 109 of 4769 points differ). Measured effect on the
-# rmse_v: 2.5e-5 relative; TOL_CYCLE_REL = 1e-4 holds it with a 4x margin. The controller and
-# the plant are checked exactly by the other figures.
-TOL_CYCLE_REL=${TOL_CYCLE_REL:-1e-4}
+# Every figure of every RESULT line but the instruction counts (rmse_v, ticks, sat, are_fail
+# and the cycle's switchover_y, hold_rmse, hold_overshoot) must equal the Rust firmware's f32
+# line to the printed digits: the C firmware runs the same IEEE-754 operations in the same
+# order through the library (the cycle's velocity error over stroke through
+# imm_reference_time_at_stroke, the library's VelocityProfile::time_at_stroke).
 
 # The C firmware's flags: the library's ABI (eabihf: floats in FPU registers, single-precision
 # FPU of the M4F), IMM_TARGET_NONE (imm_real = float), no host library (the Rust library
@@ -233,14 +227,13 @@ while read -r img line; do
         fail "$pol ($img): no RESULT line of the Rust firmware"
         verdict="no Rust line"
     elif [ "$pol" = cycle ]; then
-        for f in ticks sat are_fail switchover_y hold_rmse hold_overshoot; do
-            [ "$(kv $f "$line")" = "$(kv $f "$rust_line")" ] ||
+        for f in rmse_v ticks sat are_fail switchover_y hold_rmse hold_overshoot; do
+            if [ "$(kv $f "$line")" != "$(kv $f "$rust_line")" ]; then
                 fail "cycle ($img): $f $(kv $f "$line"), the Rust firmware's $(kv $f "$rust_line")"
+                verdict="DIFFERENT"
+            fi
         done
-        read -r ok rel <<<"$(awk -v a="$rmse" -v b="$rrmse" -v r="$TOL_CYCLE_REL" \
-            'BEGIN { d = (a - b) / b; if (d < 0) d = -d; printf "%d %.2g\n", (d <= r), d }')"
-        verdict="relative difference $rel <= $TOL_CYCLE_REL; switchover_y, hold_rmse, hold_overshoot equal"
-        [ "$ok" = 1 ] || { fail "cycle ($img): rmse_v $rmse vs the Rust firmware's $rrmse: $rel > $TOL_CYCLE_REL relative"; verdict="DIFFERENT"; }
+        [ "$verdict" = DIFFERENT ] || verdict="equal; ticks, sat, are_fail, switchover_y, hold_rmse, hold_overshoot equal"
     elif [ "$rmse" != "$rrmse" ] || [ "$ticks" != "$rticks" ]; then
         fail "$pol ($img): rmse_v $rmse over $ticks ticks, the Rust firmware's f32 line $rrmse over $rticks"
         verdict="DIFFERENT"

@@ -1912,6 +1912,61 @@ pub unsafe extern "C" fn imm_reference_duration(
     }
 }
 
+/// The profile time \[s\] at which `*cfg`'s reference position reaches the stroke `y` \[m\],
+/// written to `*t` (`imm_core::reference::VelocityProfile::time_at_stroke`, the inverse of the
+/// position over time, which is non-decreasing): where the position rests at `y` over an
+/// interval, the first instant; `y <= 0` gives 0; beyond the stroke a profile built with
+/// `stop = 0` continues at its last velocity (`duration + (y - stroke) / v_last`), one at rest
+/// gives its duration. The reference state there (`imm_reference_state` at `*t`) has
+/// `x_d[3]`, the profile's velocity at that stroke: the velocity error over stroke of the
+/// injection cycle (the Rust firmware's `profile.sample(profile.time_at_stroke(y)).y[1]`,
+/// `examples/firmware/src/cycle.rs`), with the cycle's profile as `IMM_REFERENCE_STAGES`
+/// (`ImmCycleConfig::stages`, `n_stages`, `blend`, `stop = 0`).
+///
+/// Algorithm (imm-core's): a linear scan for the segment, the exact `t0 + (y - y0) / v` on a
+/// plateau, safeguarded Newton on the blend's position polynomial (at most 100 iterations;
+/// on a 1 um grid of vd1 and vd2 at most 10 position evaluations in f32, 11 in f64).
+/// Accuracy: the position at `*t` is within a few eps of `y` (imm-core's tests: <= 1e-12 m in
+/// f64 on vd1, vd2 and a five-stage profile). The plant fields of `cfg` are not used.
+///
+/// # Errors
+/// `IMM_INVALID_FIELD` for an invalid reference (the field is not reported: use `imm_init`),
+/// `IMM_INVALID_ARGUMENT` for a non-finite `y`. `*t` is written only on `IMM_OK`.
+///
+/// # Safety
+/// `cfg` is null or points to one readable `ImmConfig`; `t` is null or points to one writable
+/// `imm_real`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn imm_reference_time_at_stroke(
+    cfg: *const ImmConfig,
+    y: imm_real,
+    t: *mut imm_real,
+) -> ImmStatus {
+    if let Err(s) = check_ptr(t) {
+        return s;
+    }
+    // SAFETY: the caller's promise on `cfg`.
+    let cfg = match unsafe { read_cfg(cfg) } {
+        Ok(c) => c,
+        Err(s) => return s,
+    };
+    let profile = match profile_of(&cfg) {
+        Ok(p) => p,
+        Err((s, _)) => return s,
+    };
+    if !y.is_finite() {
+        return ImmStatus::IMM_INVALID_ARGUMENT;
+    }
+    let time = profile.time_at_stroke(y);
+    if !time.is_finite() {
+        // beyond the stroke of a profile that keeps moving, an overflow of the division
+        return ImmStatus::IMM_INVALID_ARGUMENT;
+    }
+    // SAFETY: non-null and aligned (checked), writable (the caller's promise).
+    unsafe { t.write(time) };
+    ImmStatus::IMM_OK
+}
+
 #[cfg(all(target_os = "none", feature = "panic-handler"))]
 #[panic_handler]
 fn panic(_info: &core::panic::PanicInfo) -> ! {

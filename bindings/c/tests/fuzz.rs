@@ -633,3 +633,94 @@ proptest! {
         prop_assert!(r.is_ok());
     }
 }
+
+/// The cycle's filling profile as a stage-table reference of `cfg` (as the C firmware
+/// evaluates the velocity error over stroke).
+fn cycle_reference() -> ImmConfig {
+    let (mut cfg, cc) = cycle_configs();
+    cfg.reference = IMM_REFERENCE_STAGES;
+    cfg.n_stages = cc.n_stages;
+    cfg.stages = cc.stages;
+    cfg.blend = cc.blend;
+    cfg.stop = 0;
+    cfg
+}
+
+/// `imm_reference_time_at_stroke` is imm-core's `VelocityProfile::time_at_stroke` of the same
+/// profile, bit for bit, over the plate cycle's stroke and beyond (a 10 um grid and the
+/// special values), and the reference state there has the profile's velocity.
+#[test]
+fn time_at_stroke_is_the_profiles() {
+    use imm_core::reference::{Stage, VelocityProfile};
+    let cfg = cycle_reference();
+    let st = cfg.stages.map(|s| Stage { velocity: s.velocity, stroke: s.stroke });
+    let p = VelocityProfile::multi_stage(&st[..cfg.n_stages as usize], cfg.blend, false).unwrap();
+    let ys = (0..8000).map(|i| f64::from(i) * 1e-5).chain([-1.0, 0.0, -0.0, 1e-300, 5.0]);
+    let mut n = 0;
+    for y in ys {
+        let mut t = imm_real::NAN;
+        // SAFETY: valid pointers.
+        assert_eq!(
+            unsafe { imm_reference_time_at_stroke(&cfg, y, &mut t) },
+            ImmStatus::IMM_OK,
+            "{y}"
+        );
+        let want = p.time_at_stroke(y);
+        assert_eq!(t.to_bits(), want.to_bits(), "y {y}: {t} vs {want}");
+        let mut x = [0.0; 4];
+        // SAFETY: valid pointers.
+        assert_eq!(unsafe { imm_reference_state(&cfg, t, x.as_mut_ptr()) }, ImmStatus::IMM_OK);
+        assert_eq!(x[3].to_bits(), p.sample(want).y[1].to_bits());
+        n += 1;
+    }
+    assert_eq!(n, 8005);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+    /// `imm_reference_time_at_stroke` on random configuration bytes, nasty strokes, null and
+    /// misaligned pointers: a status from the set, `*t` finite and written only on `IMM_OK`.
+    #[test]
+    fn time_at_stroke_any_input(
+        bytes in proptest::collection::vec(any::<u8>(), 0..400),
+        y in nasty(),
+        reference in 0u32..4,
+        offset in 0usize..8,
+    ) {
+        let r = catch_unwind(move || {
+            let mut cfg = if bytes.is_empty() { cycle_reference() } else { config_from_bytes(&bytes) };
+            if bytes.len() % 2 == 0 {
+                cfg.reference = reference;
+            }
+            let mut words = [0u64; 3];
+            let tp = words.as_mut_ptr().cast::<u8>().wrapping_add(offset).cast::<imm_real>();
+            // SAFETY: null, misaligned (rejected before any access) or valid pointers; `tp`
+            // has 8 writable bytes behind it.
+            unsafe {
+                assert_eq!(imm_reference_time_at_stroke(ptr::null(), y, tp), if offset == 0 { ImmStatus::IMM_NULL_POINTER } else { ImmStatus::IMM_BAD_ALIGNMENT });
+                assert_eq!(imm_reference_time_at_stroke(&cfg, y, ptr::null_mut()), ImmStatus::IMM_NULL_POINTER);
+                let before = words;
+                let s = imm_reference_time_at_stroke(&cfg, y, tp);
+                if offset != 0 {
+                    assert_eq!(s, ImmStatus::IMM_BAD_ALIGNMENT);
+                    assert_eq!(words, before);
+                    return;
+                }
+                match s {
+                    ImmStatus::IMM_OK => {
+                        let t = tp.read();
+                        assert!(t.is_finite() && t >= 0.0, "{t}");
+                        assert!(y.is_finite());
+                    }
+                    ImmStatus::IMM_INVALID_FIELD | ImmStatus::IMM_INVALID_ARGUMENT => assert_eq!(words, before),
+                    s => panic!("{s:?}"),
+                }
+                if !y.is_finite() {
+                    assert_ne!(s, ImmStatus::IMM_OK);
+                }
+            }
+        });
+        prop_assert!(r.is_ok());
+    }
+}

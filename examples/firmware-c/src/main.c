@@ -10,8 +10,7 @@
  * tick's reference state (ImmOutput::x_ref) are sampled there, before the command is applied.
  * RMSE = sqrt(sum of squares / TICKS), the sums compensated (Kahan) in f32, as scenario.rs.
  * Compiled with -ffp-contract=off: the same IEEE-754 operations in the same order as the Rust
- * firmware, so the velocity RMSE agrees with its f32 line to the printed digits (the cycle's
- * fill RMSE to 1e-4 relative: see profile_velocity_at_stroke).
+ * firmware, so every RESULT line's figures agree with its f32 lines to the printed digits.
  *
  * Policies (per image: the script defines FW_GAIN, FW_PAPER, FW_ROBUST, FW_CYCLE for those the
  * image's library was built with):
@@ -346,9 +345,6 @@ static void print_policy(const Policy *p, const Stats *s, uint64_t init_insn,
  * (within 0.1 mm of the set stroke) [m/s, m]. */
 #define CYCLE_RMSE_V_TARGET 1e-3f
 #define CYCLE_SWITCHOVER_TARGET 1e-4f
-/* Bisection steps of profile_velocity_at_stroke: halves [0, duration] to below the float
- * resolution of the profile time. */
-#define STROKE_BISECTIONS 64
 
 typedef struct CycleStats {
     uint32_t ticks, fill_ticks, limited, sat, fail, nonfinite, done;
@@ -360,29 +356,15 @@ typedef struct CycleStats {
 
 /* The filling profile's velocity [m/s] where its position is the stroke y [m] (cycle.rs:
  * `profile.sample(profile.time_at_stroke(y)).y[1]`), through the C API: the profile as a
- * stage-table reference (`ref`), its time found by bisection of the reference position
- * (imm_reference_state) to the float resolution, the velocity of the reference state there. */
-static float profile_velocity_at_stroke(const ImmConfig *ref, float duration, float y) {
-    float x[4];
-    if (!(y > 0.0f)) {
-        if (imm_reference_state(ref, 0.0f, x) != IMM_OK) return __builtin_nanf("");
-        return x[3];
-    }
-    float lo = 0.0f, hi = duration;
-    for (int i = 0; i < STROKE_BISECTIONS; i++) {
-        float mid = lo + 0.5f * (hi - lo);
-        if (!(mid > lo && mid < hi)) break;
-        if (imm_reference_state(ref, mid, x) != IMM_OK) return __builtin_nanf("");
-        if (x[2] < y) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    float xl[4];
-    if (imm_reference_state(ref, lo, xl) != IMM_OK || imm_reference_state(ref, hi, x) != IMM_OK)
+ * stage-table reference (`ref`), its time at the stroke (imm_reference_time_at_stroke, the
+ * library's VelocityProfile::time_at_stroke), the velocity of the reference state there
+ * (imm_reference_state: x_d[3] is the profile's velocity). */
+static float profile_velocity_at_stroke(const ImmConfig *ref, float y) {
+    float t, x[4];
+    if (imm_reference_time_at_stroke(ref, y, &t) != IMM_OK ||
+        imm_reference_state(ref, t, x) != IMM_OK)
         return __builtin_nanf("");
-    return __builtin_fabsf(xl[2] - y) < __builtin_fabsf(x[2] - y) ? xl[3] : x[3];
+    return x[3];
 }
 
 /* The cycle's closed loop of cycle.rs through imm_tick and imm_injection_plant_step. */
@@ -399,9 +381,9 @@ static void run_cycle(void *mem, const ImmConfig *cfg, const ImmCycleConfig *cc,
     for (int i = 0; i < IMM_MAX_STAGES; i++) ref.stages[i] = cc->stages[i];
     ref.blend = cc->blend;
     ref.stop = 0;
-    float duration;
+    float t0_ref; /* the reference is valid: its time at stroke 0 */
     float x[IMM_INJECTION_PLANT_STATES];
-    if (imm_reference_duration(&ref, &duration) != IMM_OK ||
+    if (imm_reference_time_at_stroke(&ref, 0.0f, &t0_ref) != IMM_OK ||
         imm_injection_plant_state_len() != IMM_INJECTION_PLANT_STATES ||
         imm_injection_plant_rest_state(cfg, cc, 0.0f, x, IMM_INJECTION_PLANT_STATES) != IMM_OK) {
         s->bad_status = 1;
@@ -439,7 +421,7 @@ static void run_cycle(void *mem, const ImmConfig *cfg, const ImmCycleConfig *cc,
             if (out.status & IMM_STATUS_PRESSURE_LIMITED) {
                 s->limited++;
             } else {
-                float e = x[3] - profile_velocity_at_stroke(&ref, duration, x[2]);
+                float e = x[3] - profile_velocity_at_stroke(&ref, x[2]);
                 kahan_add(&sv, e * e);
                 nf++;
                 if (!(__builtin_fabsf(e) <= s->max_ev)) s->max_ev = __builtin_fabsf(e);
