@@ -29,14 +29,14 @@ QEMU_TIMEOUT=${QEMU_TIMEOUT:-120}
 
 # name | cargo features of imm-control-c (besides panic-handler) | C defines (policies) | the
 # Rust firmware's image of the same policies (its cargo arguments).
-# The image constrained runs no frozen_gain: imm_init (which the fixed gain goes through)
-# links every design the library was built with, and with `robust` that includes the robust
-# design on the target (the DARE of the filter, ConstrainedTracker::new), which the image,
-# loading exported constants, does not need (measured: 147,780 B of flash with it, 48,420 B
-# without). frozen_gain runs in the images main and cycle.
+# The image constrained is built with `robust` alone (the robust design from stored
+# constants), not `robust-design`: imm_init (which frozen_gain goes through) links every
+# design it can make on the target, and with `robust-design` that includes the robust design
+# (the filter's DARE, ConstrainedTracker::new), which an image loading exported constants does
+# not need.
 IMAGES=(
     "main|paper|-DFW_GAIN -DFW_PAPER|"
-    "constrained|robust|-DFW_ROBUST|--no-default-features --features constrained"
+    "constrained|robust|-DFW_GAIN -DFW_ROBUST|--no-default-features --features constrained"
     "cycle|cycle|-DFW_GAIN -DFW_CYCLE|--no-default-features --features cycle"
 )
 

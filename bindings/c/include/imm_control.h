@@ -1080,6 +1080,11 @@ enum ImmStatus imm_injection_plant_step(const struct ImmConfig *cfg,
  (if `bad_field` is not null) names the field (an `ImmField`); otherwise it is
  `IMM_FIELD_NONE`. `mem` is not touched unless the result is `IMM_OK`.
 
+ Designs: `IMM_DESIGN_GAIN` always, the paper designs with the library's cargo feature
+ `paper`, `IMM_DESIGN_ROBUST` with `robust-design` (with `robust` alone the robust design is
+ loaded from constants by `imm_init_robust_stored` only); a design not compiled in, and
+ `IMM_DESIGN_CYCLE` (`imm_init_cycle`), is `IMM_INVALID_FIELD` with `IMM_FIELD_DESIGN`.
+
  Cost: one Riccati solve at the design point (paper designs) or the DARE of the filter and
  the gain (robust); the controller is built on the stack (about `imm_controller_size()`
  bytes) before it is copied to `mem`. Call it outside interrupt context.

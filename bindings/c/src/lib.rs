@@ -21,10 +21,11 @@
 //! function (Rust aborts the process there).
 #![cfg_attr(target_os = "none", no_std)]
 #![allow(non_camel_case_types)]
-// A build without some of the designs (cargo features `paper`, `robust`, `cycle`) leaves their
-// helpers and imports unused; the full build (the default) is linted without this.
+// A build without some of the designs (cargo features `paper`, `robust`, `robust-design`,
+// `cycle`) leaves their helpers and imports unused; the full build (the default) is linted
+// without this.
 #![cfg_attr(
-    not(all(feature = "paper", feature = "robust", feature = "cycle")),
+    not(all(feature = "paper", feature = "robust-design", feature = "cycle")),
     allow(dead_code, unused_imports, unused_variables)
 )]
 
@@ -1411,7 +1412,8 @@ fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
         IMM_DESIGN_PAPER_WARM => paper(GainPolicy::Warm),
         #[cfg(feature = "paper")]
         IMM_DESIGN_PAPER_FROZEN => paper(GainPolicy::Frozen),
-        #[cfg(feature = "robust")]
+        // designed on the target (the stored constants: `imm_init_robust_stored`)
+        #[cfg(feature = "robust-design")]
         IMM_DESIGN_ROBUST => {
             check_p_max(cfg)?;
             let m = cfg.sensor_mask;
@@ -1452,6 +1454,11 @@ fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
 /// `imm_controller_align()`). On `IMM_INVALID_FIELD` or `IMM_DESIGN_FAILED`, `*bad_field`
 /// (if `bad_field` is not null) names the field (an `ImmField`); otherwise it is
 /// `IMM_FIELD_NONE`. `mem` is not touched unless the result is `IMM_OK`.
+///
+/// Designs: `IMM_DESIGN_GAIN` always, the paper designs with the library's cargo feature
+/// `paper`, `IMM_DESIGN_ROBUST` with `robust-design` (with `robust` alone the robust design is
+/// loaded from constants by `imm_init_robust_stored` only); a design not compiled in, and
+/// `IMM_DESIGN_CYCLE` (`imm_init_cycle`), is `IMM_INVALID_FIELD` with `IMM_FIELD_DESIGN`.
 ///
 /// Cost: one Riccati solve at the design point (paper designs) or the DARE of the filter and
 /// the gain (robust); the controller is built on the stack (about `imm_controller_size()`

@@ -1,7 +1,11 @@
-//! The cargo features `paper`, `robust`, `cycle` select the designs: a design compiled in
-//! initialises, one left out is `IMM_INVALID_FIELD` with `IMM_FIELD_DESIGN`; the gain law is
-//! always there. Run with the feature sets of the README's size table, e.g.
-//! `cargo test -p imm-control-c --no-default-features --features cycle --test features`.
+//! The cargo features `paper`, `robust`, `robust-design`, `cycle` select the designs: a design
+//! compiled in initialises, one left out is `IMM_INVALID_FIELD` with `IMM_FIELD_DESIGN`; the
+//! gain law is always there; `robust` alone loads the robust design from constants
+//! (`imm_init_robust_stored`) and `imm_init` does not design it. Run with the feature sets of
+//! the README's size table, e.g.
+//! `cargo test -p imm-control-c --no-default-features --features robust --test features`.
+
+mod common;
 
 use imm_control_c::*;
 use std::ptr;
@@ -34,7 +38,7 @@ fn designs_follow_the_features() {
         (IMM_DESIGN_PAPER_EVERY_TICK, cfg!(feature = "paper")),
         (IMM_DESIGN_PAPER_WARM, cfg!(feature = "paper")),
         (IMM_DESIGN_PAPER_FROZEN, cfg!(feature = "paper")),
-        (IMM_DESIGN_ROBUST, cfg!(feature = "robust")),
+        (IMM_DESIGN_ROBUST, cfg!(feature = "robust-design")),
     ] {
         cfg.design = design;
         // SAFETY: `m` has `n` bytes aligned to 16; valid pointers.
@@ -55,10 +59,22 @@ fn designs_follow_the_features() {
     // SAFETY: a null design is rejected before anything else is read.
     let st = unsafe { imm_init_robust_stored(m, n, &cfg, ptr::null(), &mut bad) };
     assert_eq!(st, ImmStatus::IMM_NULL_POINTER);
+    // the robust design from stored constants (designed here in f64 by imm-core)
+    let plant = imm_core::ImmServo::new(imm_core::ImmParams::<f64>::default()).unwrap();
+    let mut design = imm_core::control::ConstrainedDesign::with_period(5e-4);
+    design.estimating.estimator = imm_core::estimate::KalmanDesign::for_sensors([true; 4]);
+    let tracker = imm_core::control::ConstrainedTracker20::new(plant, design).unwrap();
+    let stored = common::stored(&tracker);
+    cfg.design = IMM_DESIGN_ROBUST;
+    cfg.plant.fl = plant.params().fl;
+    // SAFETY: as above; `stored` is one readable ImmRobustDesign.
+    let st = unsafe { imm_init_robust_stored(m, n, &cfg, &stored, &mut bad) };
+    expect(cfg!(feature = "robust"), st, bad, "robust stored");
     println!(
-        "features paper={} robust={} cycle={}: imm_controller_size = {} bytes",
+        "features paper={} robust={} robust-design={} cycle={}: imm_controller_size = {} bytes",
         cfg!(feature = "paper"),
         cfg!(feature = "robust"),
+        cfg!(feature = "robust-design"),
         cfg!(feature = "cycle"),
         imm_controller_size()
     );
