@@ -11,9 +11,12 @@
 # Images (as the Rust firmware's, examples/firmware/README.md "Images"): one library build
 # and one firmware per image, each held to the budgets on its own.
 #
-# Environment: QEMU_TIMEOUT (s, default 120), CARGO_TARGET_DIR (as cargo: the library, the
-# C build in <dir>/firmware-c-build, the host imm-sim; the Rust firmware uses it too, as
-# scripts/firmware.sh does, default examples/firmware/target).
+# Environment: IMM_MACHINE (the machine file, absolute or relative to the repository root,
+# default machines/default.toml: the C firmware's plant, period and exported designs come from
+# `imm-sim design IMM_MACHINE --emit c`, and the Rust firmware's build.rs reads the same file;
+# the script exports it, resolved, to both), QEMU_TIMEOUT (s, default 120), CARGO_TARGET_DIR
+# (as cargo: the library, the C build in <dir>/firmware-c-build, the host imm-sim; the Rust
+# firmware uses it too, as scripts/firmware.sh does, default examples/firmware/target).
 set -euo pipefail
 START=$(date +%s)
 cd "$(dirname "$0")/.."
@@ -26,6 +29,11 @@ BUILD=$TARGET_DIR/firmware-c-build
 RUST_ELF=${CARGO_TARGET_DIR:-$FW/target}/thumbv7em-none-eabihf/release/imm-firmware
 REPORT=$ROOT/target/firmware-c-report.txt
 QEMU_TIMEOUT=${QEMU_TIMEOUT:-120}
+# The machine, resolved as examples/firmware/build.rs resolves it, exported to its build.
+MACHINE=${IMM_MACHINE:-machines/default.toml}
+case "$MACHINE" in /*) ;; *) MACHINE=$ROOT/$MACHINE ;; esac
+[ -f "$MACHINE" ] || { echo "IMM_MACHINE: no machine file $MACHINE" >&2; exit 2; }
+export IMM_MACHINE=$MACHINE
 
 # name | cargo features of imm-control-c (besides panic-handler) | C defines (policies) | the
 # Rust firmware's image of the same policies (its cargo arguments).
@@ -100,11 +108,11 @@ REPORT_IMAGES=$TMP/report
 : >"$REPORT_IMAGES"
 IMG_SUMMARY=()
 
-step "exported design constants (imm-sim design machines/default.toml --emit c)"
+step "exported design constants (imm-sim design ${MACHINE#"$ROOT"/} --emit c)"
 # The same build as scripts/python_tests.sh (cargo build --release -p imm-sim), so that
 # scripts/test.sh compiles it once.
 cargo build --release -p imm-sim
-"$TARGET_DIR/release/imm-sim" design "$ROOT/machines/default.toml" --emit c >"$BUILD/design.h"
+"$TARGET_DIR/release/imm-sim" design "$MACHINE" --emit c >"$BUILD/design.h"
 wc -l "$BUILD/design.h"
 
 # run_qemu ELF OUT: runs the firmware, prints its output, returns its exit status.
@@ -258,6 +266,8 @@ done < <(awk '!seen[$3]++' "$RUST_RESULTS")
 ELAPSED=$(($(date +%s) - START))
 {
     echo "# imm-firmware-c report ($(date -u +%Y-%m-%dT%H:%M:%SZ)), written by scripts/firmware_c.sh in ${ELAPSED} s"
+    echo
+    echo "Machine: ${MACHINE#"$ROOT"/} (IMM_MACHINE; C: design.h of imm-sim design, Rust: build.rs)"
     echo
     cat "$REPORT_IMAGES"
     echo "## Rust firmware RESULT lines (examples/firmware, the same images)"

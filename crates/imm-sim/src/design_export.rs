@@ -3,7 +3,9 @@
 //! A machine file is a TOML file with a scenario's `[plant]`, `[controller]` and
 //! `[estimator]` tables (the fields and defaults of [`crate::scenario`]) and the control period
 //! `[timing] ts` \[s\] (default 0.5 ms); a reference, load steps, noise, `[model]` or an
-//! injection cycle are rejected (a machine is not a run). `machines/default.toml` is the
+//! injection cycle are rejected (a machine is not a run), and so are the fields no exported
+//! design uses: `[estimator]` unless `controller.design = "robust"`, and the simulated plant's
+//! flow resistance `plant.flow_c`, `plant.flow_n`. `machines/default.toml` is the
 //! shipped default machine.
 //!
 //! [`design`] validates the machine with the scenario checks (an error names the field, as a
@@ -129,7 +131,8 @@ pub fn load(path: &Path) -> Result<Machine, ScenarioError> {
 /// [`ScenarioError`] naming the field: unknown fields and tables (`reference`, `timing.h`,
 /// ...) as parse errors, invalid values as [`ScenarioError::Invalid`] with the scenario's
 /// field names; `controller.design = "robust_lqr"` is not exported (invalid
-/// `controller.design`).
+/// `controller.design`); `[estimator]` without `controller.design = "robust"` (invalid
+/// `estimator`) and `plant.flow_c` / `plant.flow_n` (no design uses them) are rejected.
 pub fn parse(text: &str, origin: &str, default_name: &str) -> Result<Machine, ScenarioError> {
     let file: MachineFile = toml::from_str(text).map_err(|e| ScenarioError::Parse {
         path: origin.to_string(),
@@ -147,6 +150,24 @@ pub fn parse(text: &str, origin: &str, default_name: &str) -> Result<Machine, Sc
              \"robust_lqr\" is not exported"
                 .into(),
         )));
+    }
+    if file.estimator.is_some() && file.controller.design != Some(DesignName::Robust) {
+        return Err(invalid((
+            "estimator".into(),
+            "only used by controller.design = \"robust\" (the paper design measures every \
+             state)"
+                .into(),
+        )));
+    }
+    for (field, v) in [("plant.flow_c", file.plant.flow_c), ("plant.flow_n", file.plant.flow_n)] {
+        if v.is_some() {
+            return Err(invalid((
+                field.into(),
+                "a machine's designs have no flow-resistance term (it belongs to a simulated \
+                 plant: set it in a scenario)"
+                    .into(),
+            )));
+        }
     }
     let name = file.name.clone().unwrap_or_else(|| default_name.to_string());
     // A placeholder reference, only for the scenario checks: no exported constant depends on it.
@@ -724,6 +745,7 @@ pub fn emit(e: &DesignExport, fmt: Emit) -> Result<String, ExportError> {
             if let Some(r) = &e.robust {
                 s += &c_structs(e.ts, r, e.cycle.as_ref());
             }
+            s += &c_plant(e);
             writeln!(s, "\n#endif /* IMM_DESIGN_H */").unwrap();
         }
         Emit::Rust => {
@@ -756,6 +778,59 @@ pub fn emit(e: &DesignExport, fmt: Emit) -> Result<String, ExportError> {
         }
     }
     Ok(s)
+}
+
+/// `static const ImmPlant IMM_PLANT` and `static const imm_real IMM_PLANT_U_MIN`,
+/// `IMM_PLANT_U_MAX`, `IMM_PLANT_TS`: the machine's axis, drive limits \[V\] and control period
+/// \[s\] for the C API's `ImmConfig` (`plant`, `u_min`, `u_max`, `ts`), for code that includes
+/// `imm_control.h` first (guarded by `IMM_CONTROL_H`); the f32 values under `IMM_TARGET_NONE`
+/// (each rounded from f64 as `T::of_f64` does), the f64 values otherwise. Also, unguarded,
+/// `#define IMM_TS_F64`, the period as a double literal (for tick counts computed at compile
+/// time as the Rust firmware computes them in f64).
+fn c_plant(e: &DesignExport) -> String {
+    let p = &e.plant;
+    let mut s = String::new();
+    writeln!(
+        s,
+        "\n/* The machine's axis, drive limits [V] and control period [s]: ImmConfig's plant,"
+    )
+    .unwrap();
+    writeln!(
+        s,
+        " * u_min, u_max, ts (bindings/c, imm_control.h); IMM_TS_F64 the period in double, for"
+    )
+    .unwrap();
+    writeln!(s, " * compile-time tick counts. */").unwrap();
+    writeln!(s, "#define IMM_TS_F64 ({:?})", e.ts).unwrap();
+    writeln!(s, "#ifdef IMM_CONTROL_H").unwrap();
+    for target in [true, false] {
+        writeln!(s, "{}", if target { "#ifdef IMM_TARGET_NONE" } else { "#else" }).unwrap();
+        let lit = |v: f64| if target { format!("{:?}f", v as f32) } else { format!("{v:?}") };
+        let fields = [
+            ("kv", p.kv),
+            ("td", p.td),
+            ("beta_e", p.beta_e),
+            ("vg", p.vg),
+            ("a1", p.a1),
+            ("dp", p.dp),
+            ("ct", p.ct),
+            ("bp", p.bp),
+            ("k", p.k),
+            ("mt", p.mt),
+            ("fl", p.fl),
+            ("y_min", p.y_min),
+            ("y_max", p.y_max),
+        ];
+        let body: Vec<String> =
+            fields.iter().map(|(n, v)| format!("    .{n} = {}", lit(*v))).collect();
+        writeln!(s, "static const ImmPlant IMM_PLANT = {{\n{}\n}};", body.join(",\n")).unwrap();
+        for (n, v) in [("U_MIN", p.u_min), ("U_MAX", p.u_max), ("TS", e.ts)] {
+            writeln!(s, "static const imm_real IMM_PLANT_{n} = {};", lit(v)).unwrap();
+        }
+    }
+    writeln!(s, "#endif /* IMM_TARGET_NONE */").unwrap();
+    writeln!(s, "#endif /* IMM_CONTROL_H */").unwrap();
+    s
 }
 
 /// The designated initialiser of the C API's `ImmRobustDesign` (bindings/c) for `r` at `ts`:

@@ -129,10 +129,22 @@ fn check_machine(machine: &Path, dir: &Path) -> DesignExport {
     std::fs::write(
         &c_api,
         "#include \"imm_control.h\"\n#include \"imm_design.h\"\n\
-         int main(void) {\n  return IMM_ROBUST_DESIGN.k[19][3] > 0 && \
-         IMM_CYCLE_DESIGN.hold_gain[2] > 0 ? 0 : 1;\n}\n",
+         int main(void) {\n  ImmConfig cfg;\n  imm_config_default(&cfg);\n  cfg.plant = IMM_PLANT;\n\
+         cfg.u_min = IMM_PLANT_U_MIN;\n  cfg.u_max = IMM_PLANT_U_MAX;\n  cfg.ts = IMM_PLANT_TS;\n\
+         return IMM_ROBUST_DESIGN.k[19][3] > 0 && \
+         IMM_CYCLE_DESIGN.hold_gain[2] > 0 && cfg.ts > 0 ? 0 : 1;\n}\n",
     )
     .unwrap();
+    // the machine's plant, limits and period for ImmConfig: f32 (target) and f64 (host) values
+    let p = &inproc.plant;
+    for (n, v) in [("mt", p.mt), ("fl", p.fl), ("beta_e", p.beta_e), ("ct", p.ct)] {
+        assert!(header.contains(&format!("    .{n} = {:?}f,", v as f32)), "{n}");
+        assert!(header.contains(&format!("    .{n} = {v:?},")), "{n}");
+    }
+    for (n, v) in [("U_MAX", p.u_max), ("TS", inproc.ts)] {
+        assert!(header.contains(&format!("IMM_PLANT_{n} = {:?}f;", v as f32)), "{n}");
+        assert!(header.contains(&format!("IMM_PLANT_{n} = {v:?};")), "{n}");
+    }
     for target in [false, true] {
         let o = Command::new("cc")
             .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-fsyntax-only", "-I"])
@@ -215,6 +227,20 @@ fn bad_fields_are_named() {
     let e = design_export::parse("[controller]\ndesign = \"robust_lqr\"\n", "<bad>", "bad")
         .unwrap_err();
     assert_eq!(e.field(), Some("controller.design"));
+    // fields no exported design uses: the estimator of a paper design, the simulated plant's
+    // flow resistance
+    for (text, field) in [
+        ("[estimator]\nsensors = [\"speed\", \"pressure\"]\n", "estimator"),
+        ("[controller]\ndesign = \"paper\"\n[estimator]\nload_scale = 1e3\n", "estimator"),
+        ("[plant]\nflow_c = 2.8e4\n", "plant.flow_c"),
+        ("[plant]\nflow_n = 1.5\n[controller]\ndesign = \"robust\"\n", "plant.flow_n"),
+    ] {
+        let e = design_export::parse(text, "<bad>", "bad").unwrap_err();
+        assert_eq!(e.field(), Some(field), "{text:?}: {e}");
+    }
+    // the same estimator with the robust design is used
+    let ok = "[controller]\ndesign = \"robust\"\n[estimator]\nload_scale = 1e3\n";
+    assert!(design_export::parse(ok, "<ok>", "ok").is_ok());
     // through the CLI: exit code 2 and the field in the message
     let dir = tmp("bad");
     let p = dir.join("bad.toml");

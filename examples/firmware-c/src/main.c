@@ -2,10 +2,13 @@
  * the vd1 closed loop of the Rust firmware (examples/firmware/src/scenario.rs) through the C
  * API (bindings/c/include/imm_control.h), in f32 (imm_real = float, IMM_TARGET_NONE).
  *
- * Scenario (as scenario.rs): the default plant (imm_config_default: ImmParams::default()),
- * profile vd1, a controller tick every TS = 0.5 ms, the plant advanced by the library's own RK4
- * (imm_plant_step: SUBSTEPS = 5 steps of H = 0.1 ms per tick, zero-order hold), TICKS = 3640
- * ticks (0 .. 1.82 s), starting on the flat reference at rest (imm_reference_state at t = 0).
+ * Scenario (as scenario.rs): the machine of design.h (written at build time by `imm-sim design
+ * MACHINE --emit c`, MACHINE the IMM_MACHINE of the Rust firmware's build, default
+ * machines/default.toml): its plant IMM_PLANT, drive limits IMM_PLANT_U_MIN/_MAX and control
+ * period TS = IMM_TS (0.5 ms for the default machine), in controller and simulated plant;
+ * profile vd1, the plant advanced by the library's own RK4 (imm_plant_step: SUBSTEPS = TS / H
+ * steps of H = 0.1 ms per tick, zero-order hold), TICKS = 1.82 s / TS ticks (3640 at 0.5 ms),
+ * starting on the flat reference at rest (imm_reference_state at t = 0).
  * At tick k (t = TS * k) the controller sees the exact state; the errors x - x_d against the
  * tick's reference state (ImmOutput::x_ref) are sampled there, before the command is applied.
  * RMSE = sqrt(sum of squares / TICKS), the sums compensated (Kahan) in f32, as scenario.rs.
@@ -15,15 +18,18 @@
  * Policies (per image: the script defines FW_GAIN, FW_PAPER, FW_ROBUST, FW_CYCLE for those the
  * image's library was built with):
  *   frozen_gain  IMM_DESIGN_GAIN with the Rust firmware's FROZEN_GAIN_SI
- *   every_tick   IMM_DESIGN_PAPER_EVERY_TICK, designed on the target by imm_init
+ *   every_tick   IMM_DESIGN_PAPER_EVERY_TICK, designed on the target by imm_init (the C API's
+ *                paper design has the default weights: a machine whose [controller] sets
+ *                others gives the Rust firmware another design)
  *   warm         IMM_DESIGN_PAPER_WARM, designed on the target by imm_init
  *   constrained  IMM_DESIGN_ROBUST loaded by imm_init_robust_stored from the exported constants
- *                IMM_ROBUST_DESIGN of design.h (written at build time by `imm-sim design
- *                machines/default.toml --emit c`): nothing is designed on the target
+ *                IMM_ROBUST_DESIGN of design.h (with its sensors and pressure limit):
+ *                nothing is designed on the target
  *   cycle        IMM_DESIGN_CYCLE loaded by imm_init_cycle_stored from IMM_CYCLE_DESIGN of
  *                design.h: the plate cycle of examples/firmware/src/cycle.rs
  *                (imm_cycle_config_default) on the injection plant (imm_injection_plant_step:
- *                5 RK4 steps of ts / 5 per tick), from rest until IMM_PHASE_DONE
+ *                SUBSTEPS RK4 steps of TS / SUBSTEPS per tick), from rest until IMM_PHASE_DONE
+ * The images constrained and cycle need a machine with controller.design = "robust".
  *
  * Cost: under -icount shift=0 one SysTick tick (25 MHz) is exactly 40 guest instructions;
  * every imm_tick and imm_plant_step call is bracketed by two reads of the free-running SysTick
@@ -33,9 +39,7 @@
 #include <stdint.h>
 #include "imm_control.h"
 #include "io.h"
-#if defined(FW_ROBUST) || defined(FW_CYCLE)
 #include "design.h"
-#endif
 
 #if !defined(FW_GAIN) && !defined(FW_PAPER) && !defined(FW_ROBUST) && !defined(FW_CYCLE)
 #error "define the policies of the image: FW_GAIN, FW_PAPER, FW_ROBUST and/or FW_CYCLE"
@@ -46,14 +50,15 @@ static Line out_line;
 
 /* --- scenario (examples/firmware/src/scenario.rs) ------------------------------------- */
 
-/* Controller ticks of the run (0 .. 1.82 s; vd1 lasts 1.8207 s). */
-#define TICKS 3640u
-/* RK4 steps per controller period. */
-#define SUBSTEPS 5u
-/* RK4 step [s] and controller period [s], converted from the double literals as the Rust
- * firmware converts them (T::of_f64). */
+/* RK4 step [s], converted from the double literal as the Rust firmware converts it
+ * (T::of_f64), and the controller period [s] of the machine (design.h, f32). */
 #define H ((float)1e-4)
-#define TS ((float)5e-4)
+#define TS IMM_TS
+/* RK4 steps per controller period and controller ticks of the run (0 .. 1.82 s; vd1 lasts
+ * 1.8207 s), rounded as the Rust firmware's Timing::for_period does in double (constant
+ * expressions: no double arithmetic at run time). */
+#define SUBSTEPS ((uint32_t)(IMM_TS_F64 / 1e-4 + 0.5))
+#define TICKS ((uint32_t)(1.82 / IMM_TS_F64 + 0.5))
 
 /* The Rust firmware's frozen-gain baseline FROZEN_GAIN_SI, the SI gain of the default design
  * at 100 mm/s (docs/model.md section 6): V/(rad/s), V/Pa, V/m, V/(m/s). */
@@ -239,6 +244,18 @@ static uint32_t check(const Stats *s) {
     return m;
 }
 
+/* The machine's configuration: imm_config_default with the plant, drive limits and control
+ * period of design.h. */
+static ImmStatus machine_config(ImmConfig *cfg) {
+    ImmStatus st = imm_config_default(cfg);
+    if (st != IMM_OK) return st;
+    cfg->plant = IMM_PLANT;
+    cfg->u_min = IMM_PLANT_U_MIN;
+    cfg->u_max = IMM_PLANT_U_MAX;
+    cfg->ts = IMM_PLANT_TS;
+    return IMM_OK;
+}
+
 /* --- policies ----------------------------------------------------------------------------- */
 
 typedef struct Policy {
@@ -337,8 +354,9 @@ static void print_policy(const Policy *p, const Stats *s, uint64_t init_insn,
 /* --- the injection cycle (examples/firmware/src/cycle.rs) -------------------------------- */
 #ifdef FW_CYCLE
 
-/* Longest run: 3 s of ticks (the plate cycle is done after about 1.6 s). */
-#define CYCLE_MAX_TICKS 6000u
+/* Longest run: 3 s of ticks (the plate cycle is done after about 1.9 s), rounded as
+ * Timing::for_period. */
+#define CYCLE_MAX_TICKS ((uint32_t)(3.0 / IMM_TS_F64 + 0.5))
 /* Hold ticks this long into their stage count for the hold RMSE [s]. */
 #define HOLD_SETTLE ((float)0.05)
 /* The issue's fill velocity target (fill velocity RMSE <= 1 mm/s) and switchover target
@@ -449,8 +467,8 @@ static void run_cycle(void *mem, const ImmConfig *cfg, const ImmCycleConfig *cc,
             break;
         }
         t0 = systick();
-        st = imm_injection_plant_step(cfg, cc, x, IMM_INJECTION_PLANT_STATES, out.u, TS / 5.0f,
-                                      SUBSTEPS);
+        st = imm_injection_plant_step(cfg, cc, x, IMM_INJECTION_PLANT_STATES, out.u,
+                                      TS / (float)SUBSTEPS, SUBSTEPS);
         t1 = systick();
         meter_add(&s->plant, elapsed(t0, t1));
         if (st != IMM_OK) {
@@ -483,11 +501,15 @@ static uint32_t cycle_policy(uint64_t ovh, uint32_t *peak) {
     /* static, as a drive keeps its configuration: not on the measured stack */
     static ImmConfig cfg;
     static ImmCycleConfig cc;
-    if (imm_config_default(&cfg) != IMM_OK || imm_cycle_config_default(&cc) != IMM_OK)
+    if (machine_config(&cfg) != IMM_OK || imm_cycle_config_default(&cc) != IMM_OK)
         return CHECK_SETUP;
     cfg.design = IMM_DESIGN_CYCLE;
-    cfg.ts = TS;
     cfg.plant.fl = 0.0f; /* the melt is the load */
+    /* the fill's sensors and pressure limit: those the stored design was made for */
+    cfg.sensor_mask = IMM_CYCLE_DESIGN.fill.sensor_mask;
+#ifdef IMM_ROBUST_P_MAX
+    cfg.p_max = IMM_ROBUST_P_MAX;
+#endif
     stack_repaint();
     int32_t bad = -1;
     uint32_t depth = stack_depth();
@@ -634,10 +656,16 @@ int main(void) {
         const Policy *p = &POLICIES[i];
         stack_repaint();
         static ImmConfig cfg;
-        if (imm_config_default(&cfg) != IMM_OK) return (int)CHECK_SETUP;
+        if (machine_config(&cfg) != IMM_OK) return (int)CHECK_SETUP;
         cfg.design = p->design;
-        cfg.ts = TS;
         for (int j = 0; j < 4; j++) cfg.gain[j] = FROZEN_GAIN_SI[j];
+        if (p->stored) {
+            /* the sensors and pressure limit the stored design was made for */
+            cfg.sensor_mask = p->stored->sensor_mask;
+#ifdef IMM_ROBUST_P_MAX
+            cfg.p_max = IMM_ROBUST_P_MAX;
+#endif
+        }
         int32_t bad = -1;
         uint32_t depth = stack_depth();
         uint32_t t0 = systick();
