@@ -349,3 +349,33 @@ fn c_program_runs_the_cycle() {
     let c = design_export::constrained_tracker(&rcfg).expect("fill tracker");
     assert_cycle_equal(&stored, &rust_cycle(*c.design()), "exported machine");
 }
+
+/// Where the minimal example must end [m]: within 1 mm of vd1's stroke at 1.82 s (the
+/// reference's 0.075225 m; the paper design tracks it to a few um).
+const README_END: (f64, f64) = (0.075225, 1e-3);
+
+/// The README's minimal example (the first C block after "## Minimal example") compiles with
+/// `-Wall -Wextra -Werror` against the host library, runs, and ends on the stroke.
+#[test]
+fn readme_minimal_example_runs() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let readme = std::fs::read_to_string(root.join("README.md")).expect("README.md");
+    let section = &readme[readme.find("## Minimal example").expect("the section")..];
+    let start = section.find("```c\n").expect("a C block") + "```c\n".len();
+    let code = &section[start..start + section[start..].find("```").expect("its end")];
+    let src = Path::new(env!("CARGO_TARGET_TMPDIR")).join("readme_minimal.c");
+    std::fs::write(&src, code).unwrap();
+    let exe = compile(src.to_str().unwrap(), "readme_minimal");
+    let o = Command::new(&exe).output().expect("run the README example");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}: {stdout}", o.status);
+    let y: f64 = stdout
+        .trim()
+        .strip_prefix("end of stroke ")
+        .and_then(|r| r.strip_suffix(" m"))
+        .expect("its line")
+        .parse()
+        .unwrap();
+    println!("README example: end of stroke {y} m");
+    assert!((y - README_END.0).abs() <= README_END.1, "{y}");
+}
