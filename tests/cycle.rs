@@ -355,10 +355,10 @@ fn plate_two_stage_cycle_meets_the_targets() {
     // The figures the CycleController docs and docs/model.md section 15 state, within
     // DOC_FACTOR (the targets above are 4-65x looser than the measured figures).
     let doc = [
-        ("fill velocity RMSE", m.fill_velocity_rmse, 0.2382e-3),
-        ("hold overshoot", m.hold_overshoot, 0.271e-2),
-        ("hold RMSE", m.hold_rmse_rel, 0.0153e-2),
-        ("switchover stroke error", (ev.y - 0.062).abs(), 0.0117e-3),
+        ("fill velocity RMSE", m.fill_velocity_rmse, 0.1585e-3),
+        ("hold overshoot", m.hold_overshoot, 0.273e-2),
+        ("hold RMSE", m.hold_rmse_rel, 0.0154e-2),
+        ("switchover stroke error", (ev.y - 0.062).abs(), 0.0082e-3),
     ];
     for (what, got, stated) in doc {
         assert!(got <= DOC_FACTOR * stated, "{what}: {got:e} against the stated {stated:e}");

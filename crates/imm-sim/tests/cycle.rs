@@ -152,9 +152,8 @@ enum Side {
     Plant,
 }
 
-/// A shipped cycle with the plant's `beta_m` and `r0, r1` the model's times `fb`, `fr`.
-fn cycle(name: &str, side: Side, fb: f64, fr: f64) -> Scenario {
-    let mut scn = shipped(name).unwrap().unwrap();
+/// `scn` with the plant's `beta_m` and `r0, r1` the model's times `fb`, `fr`.
+fn mismatched(mut scn: Scenario, side: Side, fb: f64, fr: f64) -> Scenario {
     let c = scn.config.cycle.as_mut().unwrap();
     let p = match side {
         Side::Model => &mut c.model_process,
@@ -266,13 +265,18 @@ fn scn_stages(scn: &Scenario) -> Vec<f64> {
 /// Every target on every case of [`cases`], the fill velocity RMSE off nominal bounded by
 /// `velocity_off_nominal` (the target [`FILL_VELOCITY_RMSE_MAX`] on the nominal case).
 fn targets(name: &str, velocity_off_nominal: f64) {
+    targets_of(name, &shipped(name).unwrap().unwrap(), velocity_off_nominal);
+}
+
+/// [`targets`] on the scenario `base` (named `name` in the messages).
+fn targets_of(name: &str, base: &Scenario, velocity_off_nominal: f64) {
     let lines: Vec<String> = cases()
         .into_par_iter()
         .map(|(side, fb, fr)| {
             let nominal = fb == 1.0 && fr == 1.0;
             let what = format!("{name} plant/model beta_m x{fb} R x{fr} ({side:?} off)");
             let bound = if nominal { FILL_VELOCITY_RMSE_MAX } else { velocity_off_nominal };
-            check(&what, &cycle(name, side, fb, fr), Some(bound))
+            check(&what, &mismatched(base.clone(), side, fb, fr), Some(bound))
         })
         .collect();
     for l in lines {
@@ -286,15 +290,31 @@ fn plate_two_stage_meets_the_targets() {
 }
 
 /// The five-stage cycle with its pressure limit: every target on every case, the fill
-/// velocity included. Measured: nominally 0.5521 mm/s outside the limit, at most 0.906 mm/s
+/// velocity included. Measured: nominally 0.5643 mm/s outside the limit, at most 0.910 mm/s
 /// over the 16 cases (plant/model `beta_m` x0.7 with the plant off the nominal model: the
-/// exit from the pressure limit into the 100 -> 50 mm/s deceleration, the pump at `u_min`).
-/// Without the controller's resistance identification the worst case was plant/model
-/// `beta_m` x1.3 and `R` x0.7 with the model off the nominal plant, 1.042 mm/s (0.671 with
-/// it).
+/// exit from the pressure limit into the 100 -> 50 mm/s deceleration, the pump at `u_min`),
+/// stages within 0.043 mm. Without the controller's resistance identification and stage gate
+/// the worst case was plant/model `beta_m` x1.3 and `R` x0.7 with the model off the nominal
+/// plant, 1.042 mm/s (0.707 with them).
 #[test]
 fn five_stage_with_pressure_limit_meets_the_targets() {
     targets("cycle_five_stage_plim", FILL_VELOCITY_RMSE_MAX);
+}
+
+/// An unshipped cycle into another cavity: a thicker plate (`v_c` 2.4e-5 m^3, full at 76.4 mm;
+/// `r1` 3e11 Pa s/m^3), 50 / 90 / 40 mm/s over 20 / 30 / 22 mm with `p_max` 1.9 MPa (the 90
+/// mm/s stage is held by it), switchover at 73 mm, a rising hold 1.7 / 1.85 MPa x 0.3 s: every
+/// target on every case. Measured: nominally 0.4350 mm/s, at most 0.7327 mm/s over the 16
+/// cases, stages within 0.045 mm (without the resistance identification and the stage gate
+/// 0.3850, 0.7858 and 0.079 mm).
+#[test]
+fn unshipped_thick_cavity_with_a_pressure_limit_meets_the_targets() {
+    let text = "[plant]\nfl = 0.0\n[controller]\ndesign = \"robust\"\np_max = 1.9e6\n\
+                [reference]\nstages = [[0.05, 0.02], [0.09, 0.03], [0.04, 0.022]]\nblend = 0.03\n\
+                [process]\nv_c = 2.4e-5\nr1 = 3.0e11\n\
+                [cycle]\nswitchover_stroke = 0.073\nhold = [[1.7e6, 0.3], [1.85e6, 0.3]]\n";
+    let base = parse(text, "thick.toml", "thick").unwrap_or_else(|e| panic!("{e}"));
+    targets_of("thick cavity", &base, FILL_VELOCITY_RMSE_MAX);
 }
 
 #[test]

@@ -95,6 +95,25 @@ impl<T: Real> StrokeClock<T> {
         ClockTick { tau: self.tau, clamped }
     }
 
+    /// Keeps the last tick's `tau` within `[lo, hi]` \[s\] (a gate applied after
+    /// [`Self::advance`]: the cycle holds the reference at a stage's entry until the stroke
+    /// reaches the stage, and moves it there once it has); returns whether `tau` moved. A
+    /// non-finite or empty interval does nothing.
+    pub fn constrain(&mut self, lo: T, hi: T) -> bool {
+        if !(lo.finite() && hi.finite() && lo <= hi) {
+            return false;
+        }
+        let tau = if self.tau < lo {
+            lo
+        } else if self.tau > hi {
+            hi
+        } else {
+            return false;
+        };
+        self.tau = tau;
+        true
+    }
+
     /// Back to `tau = 0` before the first tick.
     pub fn reset(&mut self) {
         self.tau = T::zero();
@@ -144,5 +163,25 @@ mod tests {
         let tick = c.advance(&index, f64::NAN, ts);
         assert!(!tick.clamped && (tick.tau - before - ts).abs() < 1e-15);
         assert!(StrokeClock::new(0.0_f64).is_none());
+    }
+
+    #[test]
+    fn constrain_moves_tau_into_the_interval_only() {
+        let mut c = StrokeClock::new(5e-5).unwrap();
+        let ts = 5e-4;
+        c.advance(&index, 0.0, ts);
+        c.advance(&index, 0.05 * ts, ts);
+        assert_eq!(c.tau(), ts);
+        assert!(!c.constrain(0.0, 1.0));
+        assert!(c.constrain(0.0, 2e-4));
+        assert_eq!(c.tau(), 2e-4);
+        assert!(c.constrain(0.1, 0.2));
+        assert_eq!(c.tau(), 0.1);
+        for (lo, hi) in [(0.3, 0.2), (f64::NAN, 1.0), (0.0, f64::INFINITY)] {
+            assert!(!c.constrain(lo, hi));
+            assert_eq!(c.tau(), 0.1);
+        }
+        // the next tick runs on from the constrained tau
+        assert!((c.advance(&index, 0.05 * (0.1 + ts), ts).tau - (0.1 + ts)).abs() < 1e-12);
     }
 }

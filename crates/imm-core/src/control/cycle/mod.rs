@@ -157,14 +157,26 @@ pub type CycleController20<T> = CycleController<T, DEFAULT_HORIZON>;
 ///    resistance over the model's within a few `T_a` (0.700 for a model 1/0.7 of the plant's,
 ///    1.301 for 1.3); with the cavity full `phi_r` vanishes and `k` stays. `k` restarts at 1
 ///    with [`Self::reset`] ([`Self::resistance_scale`]).
-/// 4. Stage: the profile stage whose entry blend `tau` has reached.
+/// 4. Stage: the profile stage the stroke has reached (see "Stages" below).
 ///
 /// # Switchover
 /// Checked on every filling tick before the fill command ([`Switchover::check`]), on the
-/// stroke and pressure *seen*: the measurement where that sensor is declared
+/// stroke and pressure *seen*: the stroke measured where that sensor is declared
 /// ([`KalmanDesign::sensors`](crate::estimate::KalmanDesign)) and finite, else the last
-/// estimate (the stroke extrapolated by `v_hat ts`). The switchover tick is the first
-/// holding tick.
+/// estimate (extrapolated by `v_hat ts`); the pressure the filter's estimate `x2_hat` of the
+/// last tick extrapolated by its change over that tick (on top of the criterion's own half
+/// tick, [`PRESSURE_LEAD`]). The raw pressure reading is not used: with the sensor noise of
+/// the filter's design (20 kPa, 0.8 % of a 2.5 MPa threshold) it crossed the threshold at a
+/// true 2.4684 MPa (-1.26 %) on the pressure-switchover cycle of `tests/cycle.rs`; the
+/// estimate at 2.4962 MPa (-0.15 %). The switchover tick is the first holding tick.
+///
+/// # Stages
+/// A stage starts when the stroke seen reaches its stroke ([`VelocityProfile::stage_strokes`]):
+/// until then the clock is held at the stage's entry blend (`tau <= t_i`, the reference
+/// runs on at the stage before at its plateau), and from then on it is at least there (`tau
+/// >= t_i`, [`StrokeClock::constrain`]). Without this gate a stage started where the clock
+/// reached it, up to `delta + v ts` from its stroke (0.095 mm at 90 mm/s with the axis
+/// leading by `delta` after an acceleration); with it within `v ts` plus the stroke reading.
 ///
 /// # Holding
 /// The [`PressureLoop`] along the [`HoldProfile`] started at the switchover pressure, on the
@@ -187,22 +199,23 @@ pub type CycleController20<T> = CycleController<T, DEFAULT_HORIZON>;
 ///
 /// | cycle | fill velocity RMSE over stroke | stage error | switchover | hold overshoot | hold RMSE after 50 ms |
 /// |---|---|---|---|---|---|
-/// | plate, 60 mm/s x 40 mm, 30 x 25, 62 mm, 3 MPa x 0.5 s | 0.2382 mm/s | +0.064 mm | +0.0117 mm | 0.271 % | 0.0153 % |
-/// | the same, controller in f32 | 0.2383 mm/s | +0.064 mm | +0.0120 mm | 0.222 % | 0.0346 % |
-/// | plate, `beta_m` and `R` of the plant +-30 % (8 cases) | <= 0.585 mm/s | <= 0.073 mm | <= +0.008 mm | <= 1.16 % | <= 0.020 % |
-/// | five stages with `p_max` 2.6 MPa (30/60/100/50/25 mm/s) | 0.5521 mm/s outside the limit | <= 0.056 mm | +0.0003 mm | 0.355 % | 0.030 % |
-/// | the same, `beta_m` and `R` of the plant +-30 % (8 cases) | <= 0.906 mm/s outside the limit | <= 0.093 mm | <= +0.010 mm | <= 0.89 % | <= 0.035 % |
+/// | plate, 60 mm/s x 40 mm, 30 x 25, 62 mm, 3 MPa x 0.5 s | 0.1585 mm/s | +0.004 mm | +0.0082 mm | 0.273 % | 0.0154 % |
+/// | the same, controller in f32 | 0.1588 mm/s | +0.004 mm | +0.0086 mm | 0.226 % | 0.0337 % |
+/// | plate, `beta_m` and `R` of the plant +-30 % (8 cases) | <= 0.488 mm/s | <= 0.029 mm | <= +0.012 mm | <= 1.16 % | <= 0.020 % |
+/// | five stages with `p_max` 2.6 MPa (30/60/100/50/25 mm/s) | 0.5643 mm/s outside the limit | <= 0.039 mm | +0.0083 mm | 0.353 % | 0.031 % |
+/// | the same, `beta_m` and `R` of the plant +-30 % (8 cases) | <= 0.910 mm/s outside the limit | <= 0.027 mm | <= +0.012 mm | <= 0.90 % | <= 0.034 % |
 ///
-/// The five-stage cycle peaks at +0.007 % of `p_max`, at most +0.13 % over the eight process
+/// The five-stage cycle peaks at +0.006 % of `p_max`, at most +0.15 % over the eight process
 /// cases (with the flow resistance 30 % below the model's the limit is not reached). With the
 /// mismatch on either side (`crates/imm-sim/tests/cycle.rs`, 16 cases per shipped cycle) the
-/// fill tracks to <= 0.906 mm/s (five stages), <= 0.585 mm/s (plate, rising hold profile) and
-/// <= 0.581 mm/s (pressure switchover); without the resistance identification the five-stage
-/// cycle's worst case was 1.042 mm/s (model `beta_m` 1/1.3 and `R` 1/0.7 of the plant's; 0.671
-/// with it). The largest remaining errors are where the pump is at `u_min` = 0: leaving the
-/// pressure limit into the deceleration to 50 mm/s (the axis, held at 86 mm/s, meets the
-/// profile's blend at its steepest), and a deceleration after a stage the melt's resistance
-/// makes a high-pressure one.
+/// fill tracks to <= 0.910 mm/s (five stages), <= 0.488 mm/s (plate, rising hold profile) and
+/// <= 0.564 mm/s (pressure switchover), every stage within 0.043 mm; without the resistance
+/// identification and the stage gate the five-stage cycle's worst case was 1.042 mm/s (model
+/// `beta_m` 1/1.3 and `R` 1/0.7 of the plant's; 0.707 with them) and its stage error 0.087 mm.
+/// The largest remaining errors are where the pump is at `u_min` = 0: leaving the pressure
+/// limit into the deceleration to 50 mm/s (the axis, held at 86 mm/s, meets the profile's
+/// blend at its steepest), and a deceleration after a stage the melt's resistance makes a
+/// high-pressure one.
 ///
 /// Cost per filling tick: the constrained tracker's tick, one [`MeltModel::reference_load`],
 /// one RK2 step of the melt model, one [`MeltModel::sensitivity_step`] and the
@@ -215,7 +228,12 @@ pub struct CycleController<T, const N: usize> {
     melt_model: MeltModel<T>,
     profile: VelocityProfile<T>,
     stage_times: [T; MAX_STAGES],
+    stage_strokes: [T; MAX_STAGES],
     n_stages: usize,
+    /// The filling stage the stroke has reached.
+    fill_stage: usize,
+    /// The pressure estimate of the tick before the last \[Pa\].
+    p_hat_prev: T,
     clock: StrokeClock<T>,
     switchover: Switchover<T>,
     hold_profile: HoldProfile<T>,
@@ -292,6 +310,7 @@ impl<T: Real, const N: usize> CycleController<T, N> {
         pressure: PressureLoop<T>,
     ) -> Self {
         let (stage_times, n) = profile.stage_times();
+        let (stage_strokes, _) = profile.stage_strokes();
         let n_stages = n.min(MAX_STAGES);
         let d = fill.design();
         let base = d.estimating.base;
@@ -305,7 +324,10 @@ impl<T: Real, const N: usize> CycleController<T, N> {
             melt_model,
             profile,
             stage_times,
+            stage_strokes,
             n_stages,
+            fill_stage: 0,
+            p_hat_prev: T::NAN,
             clock,
             switchover,
             hold_profile: hold.profile,
@@ -368,12 +390,14 @@ impl<T: Real, const N: usize> CycleController<T, N> {
         out
     }
 
-    /// The stroke and pressure the switchover and the clock see: measured where declared and
-    /// finite, else the last estimate (stroke extrapolated by one period).
+    /// The stroke and pressure the switchover and the clock see: the stroke measured where
+    /// declared and finite, else the last estimate extrapolated by one period; the pressure
+    /// the filter's estimate of the last tick extrapolated by its change over that tick (type
+    /// docs, "Switchover").
     fn seen(&self, y: &SVector<T, 4>) -> (T, T) {
         let e = &self.estimate;
         let ys = if self.sensors[2] && y[2].finite() { y[2] } else { e[2] + e[3] * self.ts };
-        let ps = if self.sensors[1] && y[1].finite() { y[1] } else { e[1] };
+        let ps = if self.p_hat_prev.finite() { e[1] + (e[1] - self.p_hat_prev) } else { e[1] };
         (ys, ps)
     }
 
@@ -387,15 +411,19 @@ impl<T: Real, const N: usize> CycleController<T, N> {
     ) {
         let ts = self.ts;
         let tick = self.clock.advance(&self.profile, y_seen, ts);
-        let tau = tick.tau;
+        // The stage gate: a stage starts when the stroke reaches it; until then the clock
+        // waits at its entry blend, and once it has the clock is moved there.
+        while self.fill_stage + 1 < self.n_stages
+            && y_seen >= self.stage_strokes[self.fill_stage + 1]
+        {
+            self.fill_stage += 1;
+        }
+        let stage = self.fill_stage;
+        let next = if stage + 1 < self.n_stages { self.stage_times[stage + 1] } else { T::MAX };
+        self.clock.constrain(self.stage_times[stage], next);
+        let tau = self.clock.tau();
         out.tau = tau;
         out.clock_clamped = tick.clamped;
-        let mut stage = 0;
-        for i in 0..self.n_stages {
-            if tau >= self.stage_times[i] {
-                stage = i;
-            }
-        }
         out.stage = stage as u8;
         let s0 = self.profile.sample(tau);
         let (v_ref, a_ref) = self.load_velocity(s0.y[1], s0.y[2]);
@@ -495,6 +523,7 @@ impl<T: Real, const N: usize> CycleController<T, N> {
     /// Records the estimate and advances the melt model over the period from it.
     fn set_estimate(&mut self, est: SVector<T, 5>, out: &mut CycleOutput<T>) {
         out.estimate = est;
+        self.p_hat_prev = self.estimate[1];
         self.estimate = est;
         let model = self.model();
         let next = model.step(est[2], est[3], self.melt, self.ts);
@@ -507,6 +536,8 @@ impl<T: Real, const N: usize> CycleController<T, N> {
     pub fn reset(&mut self) {
         self.fill.reset();
         self.clock.reset();
+        self.fill_stage = 0;
+        self.p_hat_prev = T::NAN;
         self.switchover.reset();
         self.pressure.reset();
         self.phase = Phase::Fill;
