@@ -2,8 +2,9 @@
 # C firmware (issue 22, examples/firmware-c): builds the C static library of bindings/c for
 # thumbv7em-none-eabihf (cargo profile firmware-c), compiles the C firmware against it with
 # arm-none-eabi-gcc, runs it under QEMU mps2-an386 with -icount shift=0, and checks it against
-# the Rust firmware (examples/firmware, built and run here too): each RESULT line's rmse_v
-# equal to the Rust firmware's f32 line to the printed digits, the instruction budgets of
+# the Rust firmware (examples/firmware, built and run here too): each RESULT line's figures
+# (all but the instruction counts) equal to the Rust firmware's f32 line to the printed
+# digits, the instruction budgets of
 # scripts/firmware.sh, flash (.text + .rodata + .data) <= 96 KiB and peak stack <= 16 KiB per
 # image. Installs what it needs. Exits non-zero on any failure.
 # Report: target/firmware-c-report.txt
@@ -228,8 +229,9 @@ while read -r img line; do
     NRES=$((NRES + 1))
     pol=$(kv policy " $line"); rmse=$(kv rmse_v "$line"); insn=$(kv insn_per_tick "$line")
     ticks=$(kv ticks "$line"); sat=$(kv sat "$line"); af=$(kv are_fail "$line")
-    rust_line=$(awk -v p="$pol" '$3 == "policy=" p {sub(/^[^ ]+ /, ""); print; exit}' "$RUST_RESULTS")
-    rrmse=$(kv rmse_v "$rust_line"); rticks=$(kv ticks "$rust_line"); rinsn=$(kv insn_per_tick "$rust_line")
+    # the Rust firmware's line of the same policy in the same image
+    rust_line=$(awk -v i="$img" -v p="$pol" '$1 == i && $3 == "policy=" p {sub(/^[^ ]+ /, ""); print; exit}' "$RUST_RESULTS")
+    rrmse=$(kv rmse_v "$rust_line"); rinsn=$(kv insn_per_tick "$rust_line")
     verdict="equal"
     if [ -z "$rust_line" ]; then
         fail "$pol ($img): no RESULT line of the Rust firmware"
@@ -242,9 +244,13 @@ while read -r img line; do
             fi
         done
         [ "$verdict" = DIFFERENT ] || verdict="equal; ticks, sat, are_fail, switchover_y, hold_rmse, hold_overshoot equal"
-    elif [ "$rmse" != "$rrmse" ] || [ "$ticks" != "$rticks" ]; then
-        fail "$pol ($img): rmse_v $rmse over $ticks ticks, the Rust firmware's f32 line $rrmse over $rticks"
-        verdict="DIFFERENT"
+    else
+        for f in rmse_v ticks sat are_fail; do
+            if [ "$(kv $f "$line")" != "$(kv $f "$rust_line")" ]; then
+                fail "$pol ($img): $f $(kv $f "$line"), the Rust firmware's f32 line $(kv $f "$rust_line")"
+                verdict="DIFFERENT"
+            fi
+        done
     fi
     case "$pol" in
         every_tick) budget=$BUDGET_EVERY_TICK ;;
