@@ -40,6 +40,9 @@
 #include "imm_control.h"
 #include "io.h"
 #include "design.h"
+#if (defined(FW_ROBUST) && !IMM_HAS_ROBUST) || (defined(FW_CYCLE) && !IMM_HAS_CYCLE)
+#error "design.h has no stored robust design: the images constrained and cycle need a machine with controller.design = \"robust\""
+#endif
 
 #if !defined(FW_GAIN) && !defined(FW_PAPER) && !defined(FW_ROBUST) && !defined(FW_CYCLE)
 #error "define the policies of the image: FW_GAIN, FW_PAPER, FW_ROBUST and/or FW_CYCLE"
