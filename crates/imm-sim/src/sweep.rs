@@ -9,7 +9,7 @@
 //! [`SweepSummary::failed`] and the sweep goes on.
 
 use crate::closed_loop::{SimConfig, SimError, simulate};
-use crate::metrics::Metrics;
+use crate::metrics::{CycleMetrics, Metrics};
 use crate::run::{Degradation, JSON_SCHEMA_VERSION, RunStatus, degradations};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -19,7 +19,9 @@ use serde::ser::{SerializeMap, Serializer};
 use std::num::NonZeroUsize;
 
 /// One varied parameter: `name` (a plant parameter such as `mt`, or `model.mt` for the
-/// controller's model) drawn uniformly from `[lo, hi]`.
+/// controller's model; in a scenario with `[cycle]` also a process parameter such as
+/// `process.beta_m` for the simulated melt and cavity, or `model_process.beta_m` for the
+/// controller's process model) drawn uniformly from `[lo, hi]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Vary {
     /// Parameter name.
@@ -36,8 +38,11 @@ pub struct Vary {
 pub enum SweepError {
     /// A `--vary` argument is not `name=lo:hi` with finite `lo <= hi`.
     BadRange(String),
-    /// The parameter name is not a plant (or `model.`) parameter.
+    /// The parameter name is not a plant (or `model.`) parameter, nor a `process.` or
+    /// `model_process.` one.
     UnknownParameter(String),
+    /// A `process.` or `model_process.` parameter varied on a scenario without `[cycle]`.
+    NotACycle(String),
     /// `samples` is 0.
     NoSamples,
     /// The last sample's index `first_index + samples - 1` exceeds `u64::MAX`.
@@ -59,7 +64,13 @@ impl std::fmt::Display for SweepError {
             }
             Self::UnknownParameter(s) => write!(
                 f,
-                "--vary: unknown parameter `{s}` (plant: kv td beta_e vg a1 dp ct bp k mt fl u_min u_max flow_c flow_n; prefix model. for the controller's model, which has no flow_c, flow_n)"
+                "--vary: unknown parameter `{s}` (plant: kv td beta_e vg a1 dp ct bp k mt fl u_min u_max flow_c flow_n; prefix model. for the controller's model, which has no flow_c, flow_n; with [cycle]: process.{} for the plant's melt and cavity, model_process.{} for the controller's process model)",
+                PROCESS_NAMES.join("|"),
+                PROCESS_NAMES.join("|")
+            ),
+            Self::NotACycle(s) => write!(
+                f,
+                "--vary: `{s}` is a process parameter, but the scenario has no [cycle] (no melt model)"
             ),
             Self::NoSamples => write!(f, "--samples must be >= 1"),
             Self::IndexOverflow { first_index, samples } => write!(
@@ -86,6 +97,9 @@ impl Vary {
             return Err(SweepError::BadRange(s.into()));
         }
         let v = Vary { name: name.trim().to_string(), lo, hi };
+        if v.process_field().is_some() {
+            return Ok(v);
+        }
         let mut probe = SimConfig::nominal("probe", imm_core::reference::vd1());
         if !v.apply(&mut probe, lo) {
             return Err(SweepError::UnknownParameter(v.name));
@@ -93,9 +107,35 @@ impl Vary {
         Ok(v)
     }
 
+    /// For a `process.NAME` or `model_process.NAME` parameter: whether it is the controller's
+    /// model (`model_process.`) and the field; `None` for any other name.
+    fn process_field(&self) -> Option<(bool, &'static str)> {
+        let (model, field) = if let Some(f) = self.name.strip_prefix("model_process.") {
+            (true, f)
+        } else {
+            (false, self.name.strip_prefix("process.")?)
+        };
+        PROCESS_NAMES.iter().find(|n| **n == field).map(|n| (model, *n))
+    }
+
     /// Sets the parameter in `cfg`; `false` if the name is unknown. `flow_c` and `flow_n`
     /// (`plant.` optional) are the plant's flow resistance; the model has none.
     pub fn apply(&self, cfg: &mut SimConfig, value: f64) -> bool {
+        if let Some((model, field)) = self.process_field() {
+            let Some(c) = cfg.cycle.as_mut() else { return false };
+            let p = if model { &mut c.model_process } else { &mut c.process };
+            let slot = match field {
+                "a_s" => &mut p.a_s,
+                "v_s0" => &mut p.v_s0,
+                "beta_m" => &mut p.beta_m,
+                "v_c" => &mut p.v_c,
+                "r0" => &mut p.r0,
+                "r1" => &mut p.r1,
+                _ => &mut p.knee,
+            };
+            *slot = value;
+            return true;
+        }
         match self.name.strip_prefix("plant.").unwrap_or(&self.name) {
             "flow_c" => {
                 cfg.flow.c = value;
@@ -131,6 +171,12 @@ impl Vary {
         true
     }
 }
+
+/// The process parameters a sweep can vary (`process.` for the simulated plant,
+/// `model_process.` for the controller's model; [`imm_core::process::ProcessParams`]).
+/// Varying `process.NAME` changes the plant only: the controller's model keeps the
+/// scenario's `[model_process]` (which defaults to the scenario's `[process]`).
+pub const PROCESS_NAMES: [&str; 7] = ["a_s", "v_s0", "beta_m", "v_c", "r0", "r1", "knee"];
 
 /// Mean, 95th percentile and worst value of one metric over the samples that ran.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -239,6 +285,59 @@ pub struct SweepSummary {
     pub failed: Vec<FailedSample>,
     /// The samples that ran degraded, in sample order.
     pub degraded: Vec<DegradedSample>,
+    /// With `[cycle]`: statistics of the cycle metrics over the samples that ran (absent
+    /// from the JSON otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cycle: Option<CycleStats>,
+    /// With `[cycle]`: the cycle metrics of every sample, in sample order (`None`, written
+    /// `null`, for a failed one; absent from the JSON without `[cycle]`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cycle_runs: Option<Vec<Option<CycleMetrics>>>,
+}
+
+/// Statistics of the cycle metrics (docs/cli.md, "Cycle metrics") over a sweep's samples
+/// that ran. A metric that is NaN on a sample (no hold tick, no switchover) makes its mean
+/// NaN and sorts above every number ([`Stat`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CycleStats {
+    /// Samples that switched over.
+    pub switched_over: usize,
+    /// `fill_velocity_rmse` \[m/s\].
+    pub fill_velocity_rmse: Stat,
+    /// `pressure_limited_ticks`.
+    pub pressure_limited_ticks: Stat,
+    /// `switchover_position` \[m\].
+    pub switchover_position: Stat,
+    /// `switchover_pressure` \[Pa\].
+    pub switchover_pressure: Stat,
+    /// `peak_pressure` \[Pa\].
+    pub peak_pressure: Stat,
+    /// `peak_fill_pressure` \[Pa\].
+    pub peak_fill_pressure: Stat,
+    /// `hold_pressure_rmse` \[Pa\].
+    pub hold_pressure_rmse: Stat,
+    /// `hold_pressure_overshoot` \[-\].
+    pub hold_pressure_overshoot: Stat,
+    /// `hold_pressure_overshoot_settled` \[-\].
+    pub hold_pressure_overshoot_settled: Stat,
+}
+
+impl CycleStats {
+    fn of(ran: &[&CycleMetrics]) -> Self {
+        let per = |f: &dyn Fn(&CycleMetrics) -> f64| stat(ran.iter().map(|m| f(m)).collect());
+        Self {
+            switched_over: ran.iter().filter(|m| m.switchover_mode.is_some()).count(),
+            fill_velocity_rmse: per(&|m| m.fill_velocity_rmse),
+            pressure_limited_ticks: per(&|m| m.pressure_limited_ticks as f64),
+            switchover_position: per(&|m| m.switchover_position),
+            switchover_pressure: per(&|m| m.switchover_pressure),
+            peak_pressure: per(&|m| m.peak_pressure),
+            peak_fill_pressure: per(&|m| m.peak_fill_pressure),
+            hold_pressure_rmse: per(&|m| m.hold_pressure_rmse),
+            hold_pressure_overshoot: per(&|m| m.hold_pressure_overshoot),
+            hold_pressure_overshoot_settled: per(&|m| m.hold_pressure_overshoot_settled),
+        }
+    }
 }
 
 /// How to run a sweep.
@@ -282,8 +381,9 @@ fn params(vary: &[Vary], vals: &[f64]) -> ParamValues {
 /// `progress` is called once per finished sample (from worker threads).
 ///
 /// # Errors
-/// [`SweepError::NoSamples`], [`SweepError::IndexOverflow`], or
-/// [`SweepError::ThreadPool`] if the pool cannot be built.
+/// [`SweepError::NoSamples`], [`SweepError::IndexOverflow`], [`SweepError::NotACycle`] (a
+/// process parameter on a scenario without `[cycle]`), or [`SweepError::ThreadPool`] if the
+/// pool cannot be built.
 pub fn sweep(
     base: &SimConfig,
     vary: &[Vary],
@@ -293,6 +393,11 @@ pub fn sweep(
     let samples = opts.samples;
     if samples == 0 {
         return Err(SweepError::NoSamples);
+    }
+    if base.cycle.is_none()
+        && let Some(v) = vary.iter().find(|v| v.process_field().is_some())
+    {
+        return Err(SweepError::NotACycle(v.name.clone()));
     }
     let overflow = SweepError::IndexOverflow { first_index: opts.first_index, samples };
     let last = u64::try_from(samples - 1).map_err(|_| overflow.clone())?;
@@ -304,7 +409,8 @@ pub fn sweep(
         .map_err(|e| SweepError::ThreadPool(e.to_string()))?;
     let values: Vec<Vec<f64>> =
         (0..samples as u64).map(|j| sample_values(vary, opts.seed, opts.first_index + j)).collect();
-    let results: Vec<(Result<Metrics, SimError>, Vec<Degradation>)> = pool.install(|| {
+    type Outcome = (Result<(Metrics, Option<CycleMetrics>), SimError>, Vec<Degradation>);
+    let results: Vec<Outcome> = pool.install(|| {
         values
             .par_iter()
             .map(|vals| {
@@ -312,20 +418,22 @@ pub fn sweep(
                 for (v, &x) in vary.iter().zip(vals) {
                     v.apply(&mut cfg, x);
                 }
-                let r = simulate(cfg.clone()).map(|r| r.metrics);
-                let d = r.as_ref().map(|m| degradations(m, &cfg)).unwrap_or_default();
+                let r = simulate(cfg.clone()).map(|r| (r.metrics, r.cycle));
+                let d = r.as_ref().map(|(m, _)| degradations(m, &cfg)).unwrap_or_default();
                 progress();
                 (r, d)
             })
             .collect()
     });
     let mut runs = Vec::with_capacity(samples);
+    let mut cycle_runs = Vec::with_capacity(samples);
     let mut failed = Vec::new();
     let mut degraded = Vec::new();
     for (j, ((r, d), vals)) in results.into_iter().zip(&values).enumerate() {
         let index = opts.first_index + j as u64;
         match r {
-            Ok(m) => {
+            Ok((m, c)) => {
+                cycle_runs.push(c);
                 if !d.is_empty() {
                     degraded.push(DegradedSample {
                         index,
@@ -338,6 +446,7 @@ pub fn sweep(
             Err(error) => {
                 failed.push(FailedSample { index, params: params(vary, vals), error });
                 runs.push(None);
+                cycle_runs.push(None);
             }
         }
     }
@@ -371,5 +480,10 @@ pub fn sweep(
         runs,
         failed,
         degraded,
+        cycle: base.cycle.as_ref().map(|_| {
+            let ran: Vec<&CycleMetrics> = cycle_runs.iter().flatten().collect();
+            CycleStats::of(&ran)
+        }),
+        cycle_runs: base.cycle.as_ref().map(|_| cycle_runs),
     })
 }
