@@ -51,7 +51,8 @@ lo, hi, samples, first_index, seed, completed (samples that ran), rmse, max_abs_
 riccati_failures ({mean, p95, worst}), values (one row per sample: the drawn values), runs (one
 per sample: the metrics of `run --json`, or null for a failed sample), failed ([{index, params:
 {name: value}, error}]: samples whose configuration was rejected; the sweep goes on), degraded
-([{index, params, degradations}]). Sample i (global index first_index + row) draws its values
+([{index, params, degradations}]); on a cycle scenario also cycle (the cycle metrics' statistics)
+and cycle_runs (per sample, as `run --json` writes them; docs/cli.md). Sample i (global index first_index + row) draws its values
 from ChaCha8 keyed by --seed on stream i, so chunks run with the same seed and consecutive
 --first-index values concatenate to the same sweep.
 Exit code: 0 every sample ran clean, 3 a sample failed or is degraded, 4 no sample ran, 2 bad
@@ -115,7 +116,7 @@ enum Command {
     Sweep {
         /// Scenario file or shipped scenario name.
         scenario: String,
-        /// A plant parameter range `name=lo:hi` (e.g. mt=40:80, flow_c=0:3e4); `model.name` varies the controller's model.
+        /// A parameter range `name=lo:hi` (e.g. mt=40:80, flow_c=0:3e4): a plant parameter; `model.name` the controller's model; on a cycle `process.name` / `model_process.name` the melt and cavity (a_s v_s0 beta_m v_c r0 r1 knee).
         #[arg(long = "vary", required = true)]
         vary: Vec<String>,
         /// Number of samples.
