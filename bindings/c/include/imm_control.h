@@ -1086,8 +1086,9 @@ enum ImmStatus imm_injection_plant_step(const struct ImmConfig *cfg,
  `IMM_DESIGN_CYCLE` (`imm_init_cycle`), is `IMM_INVALID_FIELD` with `IMM_FIELD_DESIGN`.
 
  Cost: one Riccati solve at the design point (paper designs) or the DARE of the filter and
- the gain (robust); the controller is built on the stack (about `imm_controller_size()`
- bytes) before it is copied to `mem`. Call it outside interrupt context.
+ the gain (robust); the controller is built on the stack (one copy of the design's
+ controller, at most `imm_controller_size()` bytes, besides the design's own temporaries)
+ and then written into `mem`. Call it outside interrupt context.
 
  # Safety
  `mem` is null or points to `len` writable bytes; `cfg` is null or points to one readable

@@ -641,6 +641,83 @@ struct Slot {
     body: Body,
 }
 
+/// The caller's memory for one controller, as [`init`] checked it: non-null, aligned for
+/// `Slot`, at least `size_of::<Slot>()` writable bytes (`len`, the caller's promise). Only
+/// [`init`] makes one. The initialisers build every fallible part first (each in a frame of
+/// its own, `#[inline(never)]`, so the temporaries of one part do not share a frame with
+/// another's) and write into the place only when nothing can fail any more, so an error
+/// leaves the memory untouched; the controller goes in directly as the body's field (the
+/// `put_*` methods), then the profile, the kind and the magic (last), never as a whole
+/// `Slot` assembled on the stack first.
+#[derive(Clone, Copy)]
+struct Place(*mut Slot);
+
+impl Place {
+    /// Writes the profile, the kind and the magic of this address (last).
+    ///
+    /// # Safety
+    /// The field of `body` that `kind` selects has been written with a valid value.
+    #[inline(always)]
+    unsafe fn finish(self, kind: u32, profile: &VelocityProfile<imm_real>) {
+        let s = self.0;
+        // SAFETY: `s` is valid for writes of a Slot (the invariant of Place); the raw field
+        // pointers create no reference to the old, possibly uninitialised, contents and
+        // `write` neither reads nor drops them.
+        unsafe {
+            (&raw mut (*s).profile).write(*profile);
+            (&raw mut (*s).kind).write(kind);
+            (&raw mut (*s).magic).write(MAGIC ^ (s as usize as u32));
+        }
+    }
+
+    /// Places a copy of the paper design's tracker `t` (`KIND_PAPER`).
+    #[cfg(feature = "paper")]
+    #[inline(always)]
+    fn put_paper(self, t: &RobustTracker<imm_real>, profile: &VelocityProfile<imm_real>) {
+        // SAFETY: the invariant of Place (writable, aligned Slot; `body` is a repr(C) union,
+        // its fields at offset 0, so the field pointer is aligned and in bounds, and it does
+        // not overlap `t`, which is the caller's); the field written is the one KIND_PAPER
+        // selects. A byte copy of a Copy type (no intermediate copy on the stack).
+        unsafe {
+            core::ptr::copy_nonoverlapping(t, &raw mut (*self.0).body.paper, 1);
+            self.finish(KIND_PAPER, profile);
+        }
+    }
+
+    /// Places a copy of the constrained tracker `t` (`KIND_ROBUST`).
+    #[cfg(feature = "robust")]
+    #[inline(always)]
+    fn put_robust(self, t: &ConstrainedTracker20<imm_real>, profile: &VelocityProfile<imm_real>) {
+        // SAFETY: as in `put_paper`; the field written is the one KIND_ROBUST selects.
+        unsafe {
+            core::ptr::copy_nonoverlapping(t, &raw mut (*self.0).body.robust, 1);
+            self.finish(KIND_ROBUST, profile);
+        }
+    }
+
+    /// Places the fixed-gain law (`KIND_GAIN`).
+    #[inline(always)]
+    fn put_gain(self, law: &GainLaw<imm_real>, profile: &VelocityProfile<imm_real>) {
+        // SAFETY: as in `put_paper`; the field written is the one KIND_GAIN selects.
+        unsafe {
+            core::ptr::copy_nonoverlapping(law, &raw mut (*self.0).body.gain, 1);
+            self.finish(KIND_GAIN, profile);
+        }
+    }
+
+    /// Places a copy of the cycle controller `c` (`KIND_CYCLE`; the profile is its filling
+    /// profile).
+    #[cfg(feature = "cycle")]
+    #[inline(always)]
+    fn put_cycle(self, c: &CycleController20<imm_real>) {
+        // SAFETY: as in `put_paper`; the field written is the one KIND_CYCLE selects.
+        unsafe {
+            core::ptr::copy_nonoverlapping(c, &raw mut (*self.0).body.cycle, 1);
+            self.finish(KIND_CYCLE, c.profile());
+        }
+    }
+}
+
 /// Bytes of controller memory `imm_init` needs (the same for every design).
 #[unsafe(no_mangle)]
 pub extern "C" fn imm_controller_size() -> usize {
@@ -921,15 +998,18 @@ fn robust_design_of(cfg: &ImmConfig, d: &ImmRobustDesign) -> ConstrainedDesign<i
     c
 }
 
-/// The constrained tracker from the stored `d` (see [`imm_init_robust_stored`]).
+/// The constrained tracker from the stored `d`, which [`check_robust_design`] has accepted
+/// (see [`imm_init_robust_stored`]; the errors: [`stored_error`]); a frame of its own (the
+/// cache and design temporaries are gone when the caller goes on), returning
+/// `with_cache`'s result as it is (no copy of the tracker into another `Result`).
 #[cfg(any(feature = "robust", feature = "cycle"))]
+#[inline(never)]
 fn robust_stored(
     cfg: &ImmConfig,
     plant: ImmServo<imm_real>,
     d: &ImmRobustDesign,
     reanchor_position: bool,
-) -> Result<ConstrainedTracker20<imm_real>, Bad> {
-    check_robust_design(cfg, d)?;
+) -> Result<ConstrainedTracker20<imm_real>, DesignError> {
     let mut design = robust_design_of(cfg, d);
     design.reanchor_position = reanchor_position;
     let row = |r: &[imm_real; 4]| SMatrix::<imm_real, 1, 4>::from_fn(|_, j| r[j]);
@@ -943,14 +1023,18 @@ fn robust_stored(
     let kalman = SMatrix::<imm_real, 5, 4>::from_fn(|i, j| d.kalman[i][j]);
     let transition =
         (d.has_mass == 1).then(|| SMatrix::<imm_real, 5, 5>::from_fn(|i, j| d.transition[i][j]));
-    ConstrainedTracker20::with_cache(plant, design, cache, kalman, transition).map_err(
-        |e| match e {
-            DesignError::Estimator(_) | DesignError::Observer(_) => {
-                invalid(ImmField::IMM_FIELD_ROBUST_KALMAN)
-            }
-            e => design_error(e),
-        },
-    )
+    ConstrainedTracker20::with_cache(plant, design, cache, kalman, transition)
+}
+
+/// The status and field of an error of [`robust_stored`].
+#[cfg(any(feature = "robust", feature = "cycle"))]
+fn stored_error(e: DesignError) -> Bad {
+    match e {
+        DesignError::Estimator(_) | DesignError::Observer(_) => {
+            invalid(ImmField::IMM_FIELD_ROBUST_KALMAN)
+        }
+        e => design_error(e),
+    }
 }
 
 /// The checks common to every design: the plant, `ts`, the sensor mask and the reference.
@@ -971,19 +1055,32 @@ fn check_p_max(cfg: &ImmConfig) -> Result<(), Bad> {
 }
 
 #[cfg(not(feature = "robust"))]
-fn build_robust_stored(_: &ImmConfig, _: &ImmRobustDesign, _: usize) -> Result<Slot, Bad> {
+fn build_robust_stored(_: &ImmConfig, _: &ImmRobustDesign, _: Place) -> Result<(), Bad> {
     Err(invalid(ImmField::IMM_FIELD_DESIGN))
 }
 
 #[cfg(feature = "robust")]
-fn build_robust_stored(cfg: &ImmConfig, d: &ImmRobustDesign, at: usize) -> Result<Slot, Bad> {
-    let (plant, profile) = common(cfg)?;
+#[inline(never)]
+fn build_robust_stored(cfg: &ImmConfig, d: &ImmRobustDesign, place: Place) -> Result<(), Bad> {
+    // matched by reference: the profile is not moved out of the result (one copy)
+    let parts = common(cfg);
+    let (plant, profile) = match &parts {
+        Ok((plant, profile)) => (*plant, profile),
+        Err(b) => return Err(*b),
+    };
     if cfg.design != IMM_DESIGN_ROBUST {
         return Err(invalid(ImmField::IMM_FIELD_DESIGN));
     }
     check_p_max(cfg)?;
-    let t = robust_stored(cfg, plant, d, true)?;
-    Ok(Slot { magic: MAGIC ^ (at as u32), kind: KIND_ROBUST, profile, body: Body { robust: t } })
+    check_robust_design(cfg, d)?;
+    // matched by reference: the tracker is copied once, from the result into `place`
+    match &robust_stored(cfg, plant, d, true) {
+        Ok(t) => {
+            place.put_robust(t, profile);
+            Ok(())
+        }
+        Err(e) => Err(stored_error(*e)),
+    }
 }
 
 /// The plate cycle of the Rust firmware (`examples/firmware/src/cycle.rs`): the default
@@ -1068,6 +1165,7 @@ fn process_of(c: &ImmCycleConfig) -> ProcessParams<imm_real> {
 
 /// The cycle's filling profile and design (the fill's tracker design `fill`), validated.
 #[cfg(feature = "cycle")]
+#[inline(never)]
 fn cycle_parts(
     c: &ImmCycleConfig,
     fill: ConstrainedDesign<imm_real>,
@@ -1147,15 +1245,9 @@ fn cycle_common(cfg: &ImmConfig) -> Result<ImmServo<imm_real>, Bad> {
     Ok(plant)
 }
 
-#[cfg(feature = "cycle")]
-fn cycle_slot(c: CycleController20<imm_real>, at: usize) -> Slot {
-    let profile = *c.profile();
-    Slot { magic: MAGIC ^ (at as u32), kind: KIND_CYCLE, profile, body: Body { cycle: c } }
-}
-
 /// The cycle designed on target (see [`imm_init_cycle`]).
 #[cfg(not(feature = "cycle"))]
-fn build_cycle(_: &ImmConfig, _: &ImmCycleConfig, _: usize) -> Result<Slot, Bad> {
+fn build_cycle(_: &ImmConfig, _: &ImmCycleConfig, _: Place) -> Result<(), Bad> {
     Err(invalid(ImmField::IMM_FIELD_DESIGN))
 }
 
@@ -1164,8 +1256,8 @@ fn build_cycle_stored(
     _: &ImmConfig,
     _: &ImmCycleConfig,
     _: &ImmCycleDesign,
-    _: usize,
-) -> Result<Slot, Bad> {
+    _: Place,
+) -> Result<(), Bad> {
     Err(invalid(ImmField::IMM_FIELD_DESIGN))
 }
 
@@ -1175,7 +1267,8 @@ fn injection_plant(_: &ImmConfig, _: &ImmCycleConfig) -> Result<InjectionPlant<i
 }
 
 #[cfg(feature = "cycle")]
-fn build_cycle(cfg: &ImmConfig, c: &ImmCycleConfig, at: usize) -> Result<Slot, Bad> {
+#[inline(never)]
+fn build_cycle(cfg: &ImmConfig, c: &ImmCycleConfig, place: Place) -> Result<(), Bad> {
     let plant = cycle_common(cfg)?;
     let m = cfg.sensor_mask;
     let sensors = [m & 1 != 0, m & 2 != 0, m & 4 != 0, m & 8 != 0];
@@ -1187,25 +1280,60 @@ fn build_cycle(cfg: &ImmConfig, c: &ImmCycleConfig, at: usize) -> Result<Slot, B
     fill.equilibrium_start = sensors[1];
     fill.reanchor_position = false;
     let (profile, design) = cycle_parts(c, fill)?;
-    let ctrl = CycleController20::new(plant, profile, design).map_err(cycle_error)?;
-    Ok(cycle_slot(ctrl, at))
+    place_cycle(CycleController20::new(plant, profile, design), place)
+}
+
+/// Places the cycle controller of `r` (matched by reference: the controller is copied once,
+/// from the result into `place`) or returns its error.
+#[cfg(feature = "cycle")]
+fn place_cycle(
+    r: Result<CycleController20<imm_real>, CycleError>,
+    place: Place,
+) -> Result<(), Bad> {
+    match &r {
+        Ok(c) => {
+            place.put_cycle(c);
+            Ok(())
+        }
+        Err(e) => Err(cycle_error(*e)),
+    }
 }
 
 /// The cycle from stored constants (see [`imm_init_cycle_stored`]).
 #[cfg(feature = "cycle")]
+#[inline(never)]
 fn build_cycle_stored(
     cfg: &ImmConfig,
     c: &ImmCycleConfig,
     d: &ImmCycleDesign,
-    at: usize,
-) -> Result<Slot, Bad> {
+    place: Place,
+) -> Result<(), Bad> {
     let plant = cycle_common(cfg)?;
-    let fill = robust_stored(cfg, plant, &d.fill, false)?;
+    check_robust_design(cfg, &d.fill)?;
+    // The filling tracker is built in this frame (robust_stored's own temporaries in its
+    // frame, gone after it returns), the rest in `cycle_stored_from`'s: the two large
+    // frames do not add up.
+    match robust_stored(cfg, plant, &d.fill, false) {
+        Ok(fill) => cycle_stored_from(cfg, c, d, plant, fill, place),
+        Err(e) => Err(stored_error(e)),
+    }
+}
+
+/// The second half of [`build_cycle_stored`]: the cycle from the filling tracker `fill`.
+#[cfg(feature = "cycle")]
+#[inline(never)]
+fn cycle_stored_from(
+    cfg: &ImmConfig,
+    c: &ImmCycleConfig,
+    d: &ImmCycleDesign,
+    plant: ImmServo<imm_real>,
+    fill: ConstrainedTracker20<imm_real>,
+    place: Place,
+) -> Result<(), Bad> {
     let (profile, design) = cycle_parts(c, *fill.design())?;
     let hold = PressureLoop::with_gains(plant, d.hold_gain, cfg.ts, cfg.u_min, cfg.u_max)
         .map_err(|_| invalid(ImmField::IMM_FIELD_CYCLE_HOLD_GAIN))?;
-    let ctrl = CycleController20::from_parts(fill, hold, profile, design).map_err(cycle_error)?;
-    Ok(cycle_slot(ctrl, at))
+    place_cycle(CycleController20::from_parts(fill, hold, profile, design), place)
 }
 
 /// Validates `*cfg` (`design = IMM_DESIGN_CYCLE`; the axis, drive limits, `ts`, sensors and
@@ -1251,9 +1379,9 @@ pub unsafe extern "C" fn imm_init_cycle_stored(
     bad_field: *mut i32,
 ) -> ImmStatus {
     // SAFETY: the caller's promises on `cycle_cfg` and `design`; every bit pattern is valid.
-    let read = unsafe { read_checked(cycle_cfg).and_then(|c| Ok((c, read_checked(design)?))) };
+    let read = unsafe { read_checked(cycle_cfg).and_then(|c| Ok((c, ref_checked(design)?))) };
     let (status, field) = match read {
-        Ok((c, d)) => init(mem, len, cfg, |cf, at| build_cycle_stored(cf, &c, &d, at)),
+        Ok((c, d)) => init(mem, len, cfg, |cf, at| build_cycle_stored(cf, &c, d, at)),
         Err(b) => b,
     };
     report(bad_field, field);
@@ -1392,42 +1520,73 @@ pub unsafe extern "C" fn imm_injection_plant_step(
     ImmStatus::IMM_OK
 }
 
-fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
-    let (plant, profile) = common(cfg)?;
-    let magic = MAGIC ^ (at as u32);
-    #[cfg(feature = "paper")]
-    let paper = |policy| -> Result<Slot, Bad> {
-        if cfg.sensor_mask != IMM_SENSOR_ALL {
-            return Err(invalid(ImmField::IMM_FIELD_SENSOR_MASK));
+/// The paper design `policy` (see [`imm_init`]): designed in a frame of its own, then placed.
+#[cfg(feature = "paper")]
+#[inline(never)]
+fn build_paper(
+    cfg: &ImmConfig,
+    plant: ImmServo<imm_real>,
+    profile: &VelocityProfile<imm_real>,
+    policy: GainPolicy,
+    place: Place,
+) -> Result<(), Bad> {
+    if cfg.sensor_mask != IMM_SENSOR_ALL {
+        return Err(invalid(ImmField::IMM_FIELD_SENSOR_MASK));
+    }
+    let design = Design { policy, u_min: cfg.u_min, u_max: cfg.u_max, ..Design::paper_default() };
+    // matched by reference: the tracker is copied once, from the result into `place`
+    match &RobustTracker::new(plant, design) {
+        Ok(t) => {
+            place.put_paper(t, profile);
+            Ok(())
         }
-        let design =
-            Design { policy, u_min: cfg.u_min, u_max: cfg.u_max, ..Design::paper_default() };
-        let t = RobustTracker::new(plant, design).map_err(design_error)?;
-        Ok(Slot { magic, kind: KIND_PAPER, profile, body: Body { paper: t } })
-    };
+        Err(e) => Err(design_error(*e)),
+    }
+}
+
+/// The robust design designed on the target (see [`imm_init`]; the stored constants:
+/// [`imm_init_robust_stored`]).
+#[cfg(feature = "robust-design")]
+#[inline(never)]
+fn build_robust(
+    cfg: &ImmConfig,
+    plant: ImmServo<imm_real>,
+    profile: &VelocityProfile<imm_real>,
+    place: Place,
+) -> Result<(), Bad> {
+    check_p_max(cfg)?;
+    let m = cfg.sensor_mask;
+    let sensors = [m & 1 != 0, m & 2 != 0, m & 4 != 0, m & 8 != 0];
+    let mut d = ConstrainedDesign::<imm_real>::with_period(cfg.ts);
+    d.estimating.estimator = KalmanDesign::for_sensors(sensors);
+    d.estimating.base.u_min = cfg.u_min;
+    d.estimating.base.u_max = cfg.u_max;
+    d.p_max = cfg.p_max;
+    // the equilibrium start needs the pressure sensor
+    d.equilibrium_start = sensors[1];
+    match &ConstrainedTracker20::new(plant, d) {
+        Ok(t) => {
+            place.put_robust(t, profile);
+            Ok(())
+        }
+        Err(e) => Err(design_error(*e)),
+    }
+}
+
+#[inline(never)]
+fn build(cfg: &ImmConfig, place: Place) -> Result<(), Bad> {
+    let (plant, profile) = common(cfg)?;
     match cfg.design {
         #[cfg(feature = "paper")]
-        IMM_DESIGN_PAPER_EVERY_TICK => paper(GainPolicy::EveryTick),
-        #[cfg(feature = "paper")]
-        IMM_DESIGN_PAPER_WARM => paper(GainPolicy::Warm),
-        #[cfg(feature = "paper")]
-        IMM_DESIGN_PAPER_FROZEN => paper(GainPolicy::Frozen),
-        // designed on the target (the stored constants: `imm_init_robust_stored`)
-        #[cfg(feature = "robust-design")]
-        IMM_DESIGN_ROBUST => {
-            check_p_max(cfg)?;
-            let m = cfg.sensor_mask;
-            let sensors = [m & 1 != 0, m & 2 != 0, m & 4 != 0, m & 8 != 0];
-            let mut d = ConstrainedDesign::<imm_real>::with_period(cfg.ts);
-            d.estimating.estimator = KalmanDesign::for_sensors(sensors);
-            d.estimating.base.u_min = cfg.u_min;
-            d.estimating.base.u_max = cfg.u_max;
-            d.p_max = cfg.p_max;
-            // the equilibrium start needs the pressure sensor
-            d.equilibrium_start = sensors[1];
-            let t = ConstrainedTracker20::new(plant, d).map_err(design_error)?;
-            Ok(Slot { magic, kind: KIND_ROBUST, profile, body: Body { robust: t } })
+        IMM_DESIGN_PAPER_EVERY_TICK => {
+            build_paper(cfg, plant, &profile, GainPolicy::EveryTick, place)
         }
+        #[cfg(feature = "paper")]
+        IMM_DESIGN_PAPER_WARM => build_paper(cfg, plant, &profile, GainPolicy::Warm, place),
+        #[cfg(feature = "paper")]
+        IMM_DESIGN_PAPER_FROZEN => build_paper(cfg, plant, &profile, GainPolicy::Frozen, place),
+        #[cfg(feature = "robust-design")]
+        IMM_DESIGN_ROBUST => build_robust(cfg, plant, &profile, place),
         // the cycle has its own initialisers (it needs an ImmCycleConfig)
         IMM_DESIGN_CYCLE => Err(invalid(ImmField::IMM_FIELD_DESIGN)),
         IMM_DESIGN_GAIN => {
@@ -1444,7 +1603,8 @@ fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
                 u_min: cfg.u_min,
                 u_max: cfg.u_max,
             };
-            Ok(Slot { magic, kind: KIND_GAIN, profile, body: Body { gain: law } })
+            place.put_gain(&law, &profile);
+            Ok(())
         }
         _ => Err(invalid(ImmField::IMM_FIELD_DESIGN)),
     }
@@ -1461,8 +1621,9 @@ fn build(cfg: &ImmConfig, at: usize) -> Result<Slot, Bad> {
 /// `IMM_DESIGN_CYCLE` (`imm_init_cycle`), is `IMM_INVALID_FIELD` with `IMM_FIELD_DESIGN`.
 ///
 /// Cost: one Riccati solve at the design point (paper designs) or the DARE of the filter and
-/// the gain (robust); the controller is built on the stack (about `imm_controller_size()`
-/// bytes) before it is copied to `mem`. Call it outside interrupt context.
+/// the gain (robust); the controller is built on the stack (one copy of the design's
+/// controller, at most `imm_controller_size()` bytes, besides the design's own temporaries)
+/// and then written into `mem`. Call it outside interrupt context.
 ///
 /// # Safety
 /// `mem` is null or points to `len` writable bytes; `cfg` is null or points to one readable
@@ -1500,6 +1661,18 @@ unsafe fn read_checked<T>(p: *const T) -> Result<T, Bad> {
     Ok(unsafe { p.read() })
 }
 
+/// `*p` borrowed after the pointer checks (a large stored design is not copied to the stack).
+///
+/// # Safety
+/// `p` is null or points to one readable, initialised `T`, for which every bit pattern is
+/// valid, and which nothing writes while the returned reference lives (the call).
+unsafe fn ref_checked<'a, T>(p: *const T) -> Result<&'a T, Bad> {
+    check_ptr(p).map_err(|s| (s, ImmField::IMM_FIELD_NONE))?;
+    // SAFETY: non-null and aligned (checked), readable and initialised, not written during
+    // the call (the caller's promise); every bit pattern is a valid T (floats and u32 only).
+    Ok(unsafe { &*p })
+}
+
 /// Validates `*cfg` and the stored robust design `*design` (see [`ImmRobustDesign`]) and
 /// places the robust controller (`IMM_DESIGN_ROBUST`, `ConstrainedTracker20`) built from the
 /// constants in `mem`: nothing is solved (no Riccati equation, no DARE), so this is the path for
@@ -1518,8 +1691,8 @@ pub unsafe extern "C" fn imm_init_robust_stored(
     bad_field: *mut i32,
 ) -> ImmStatus {
     // SAFETY: the caller's promise on `design`; every bit pattern is a valid ImmRobustDesign.
-    let (status, field) = match unsafe { read_checked(design) } {
-        Ok(d) => init(mem, len, cfg, |c, at| build_robust_stored(c, &d, at)),
+    let (status, field) = match unsafe { ref_checked(design) } {
+        Ok(d) => init(mem, len, cfg, |c, at| build_robust_stored(c, d, at)),
         Err(b) => b,
     };
     report(bad_field, field);
@@ -1530,7 +1703,7 @@ fn init(
     mem: *mut c_void,
     len: usize,
     cfg: *const ImmConfig,
-    build: impl FnOnce(&ImmConfig, usize) -> Result<Slot, Bad>,
+    build: impl FnOnce(&ImmConfig, Place) -> Result<(), Bad>,
 ) -> Bad {
     let none = ImmField::IMM_FIELD_NONE;
     if let Err(s) = check_ptr(cfg) {
@@ -1546,14 +1719,10 @@ fn init(
     // SAFETY: `cfg` is non-null and aligned (checked) and points to a readable ImmConfig
     // (the caller's promise); every bit pattern is a valid ImmConfig (integers and floats).
     let cfg = unsafe { cfg.read() };
-    match build(&cfg, slot as usize) {
-        Ok(s) => {
-            // SAFETY: `slot` is non-null, aligned for Slot and has at least size_of::<Slot>()
-            // writable bytes (checked against `len`, the caller's promise); `write` does not
-            // read or drop the old contents.
-            unsafe { slot.write(s) };
-            (ImmStatus::IMM_OK, none)
-        }
+    // `slot` is non-null, aligned for Slot (checked) and has at least size_of::<Slot>()
+    // writable bytes (checked against `len`, the caller's promise): the invariant of Place.
+    match build(&cfg, Place(slot)) {
+        Ok(()) => (ImmStatus::IMM_OK, none),
         Err(b) => b,
     }
 }
@@ -1629,7 +1798,7 @@ fn tick_paper(
     let y = *y;
     let sample = *sample;
     {
-        // SAFETY: kind KIND_PAPER is only written with the `paper` field (`build`); the caller
+        // SAFETY: kind KIND_PAPER is only written with the `paper` field (`Place::put_paper`); the caller
         // dispatched on it.
         let c = unsafe { &mut slot.body.paper };
         let r = c.reference(&sample);
@@ -1660,7 +1829,7 @@ fn tick_gain(
     let (y, sample) = (*y, *sample);
     {
         // SAFETY: the caller dispatched every other compiled kind; the remaining accepted
-        // kind (`slot_mut`) is KIND_GAIN, only written with the `gain` field (`build`).
+        // kind (`slot_mut`) is KIND_GAIN, only written with the `gain` field (`Place::put_gain`).
         let c = unsafe { &slot.body.gain };
         let o = c.update(&y, &sample);
         let x = o.x_ref;
@@ -1679,7 +1848,7 @@ fn tick_gain(
 fn tick_cycle(slot: &mut Slot, y: &SVector<imm_real, 4>, t: imm_real) -> ImmOutput {
     let y = *y;
     {
-        // SAFETY: kind KIND_CYCLE is only written with the `cycle` field (`build_cycle`); the
+        // SAFETY: kind KIND_CYCLE is only written with the `cycle` field (`Place::put_cycle`); the
         // caller dispatched on it.
         let c = unsafe { &mut slot.body.cycle };
         let o = c.update(&y, t);
@@ -1703,7 +1872,7 @@ fn tick_cycle(slot: &mut Slot, y: &SVector<imm_real, 4>, t: imm_real) -> ImmOutp
 fn tick_robust(slot: &mut Slot, y: &SVector<imm_real, 4>, t: imm_real) -> ImmOutput {
     let y = *y;
     {
-        // SAFETY: kind KIND_ROBUST is only written with the `robust` field (`build`); the
+        // SAFETY: kind KIND_ROBUST is only written with the `robust` field (`Place::put_robust`); the
         // caller dispatched on it.
         let c = unsafe { &mut slot.body.robust };
         let o = c.update(&y, &slot.profile, t);
