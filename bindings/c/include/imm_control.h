@@ -510,6 +510,39 @@ typedef enum ImmField {
    `ImmCycleDesign::hold_gain` (not finite, or not stabilising the pressure loop's model).
    */
   IMM_FIELD_CYCLE_HOLD_GAIN,
+  /*
+   `ImmPaperDesign::q` (an entry not finite and >= 0).
+   */
+  IMM_FIELD_PAPER_Q,
+  /*
+   `ImmPaperDesign::r` (not finite and > 0).
+   */
+  IMM_FIELD_PAPER_R,
+  /*
+   `ImmPaperDesign::rho` (not finite and > 0; with `IMM_DESIGN_FAILED`: not above the
+   critical rho* of the design point, no stabilising H > 0).
+   */
+  IMM_FIELD_PAPER_RHO,
+  /*
+   `ImmPaperDesign::n` (an entry not finite).
+   */
+  IMM_FIELD_PAPER_N,
+  /*
+   `ImmPaperDesign::scale` (an entry not finite and > 0).
+   */
+  IMM_FIELD_PAPER_SCALE,
+  /*
+   `ImmPaperDesign::design_velocity` (not finite).
+   */
+  IMM_FIELD_PAPER_DESIGN_VELOCITY,
+  /*
+   `ImmPaperDesign::feedforward` (not 0 or 1).
+   */
+  IMM_FIELD_PAPER_FEEDFORWARD,
+  /*
+   `ImmPaperDesign::refinement_steps` (above 255).
+   */
+  IMM_FIELD_PAPER_REFINEMENT_STEPS,
 } ImmField;
 
 #if defined(IMM_TARGET_NONE)
@@ -600,6 +633,50 @@ typedef struct ImmStage {
 } ImmStage;
 
 /*
+ The settings of the paper designs (`IMM_DESIGN_PAPER_EVERY_TICK`, `_WARM`, `_FROZEN`;
+ imm-core's `Design`, eq. 25, docs/model.md section 5): the fields a machine file's
+ `[controller]` sets (`imm-sim design MACHINE --emit c` writes them as `IMM_PAPER_DESIGN`);
+ the rest of the design (design position 0.05 m, the Riccati solver's tolerances) is
+ `Design::paper_default()`'s, the drive limits are `ImmConfig::u_min` / `u_max`.
+ `imm_config_default` sets `Design::paper_default()`'s values. Validated only for a paper
+ design, each field by its own `IMM_FIELD_PAPER_*`.
+ */
+typedef struct ImmPaperDesign {
+  /*
+   Diagonal of the state weight Qs (scaled units; finite, >= 0).
+   */
+  imm_real q[4];
+  /*
+   Input weight r of eq. (25) (finite, > 0).
+   */
+  imm_real r;
+  /*
+   Robustness level rho of eq. (25) (finite, above rho* of the design point).
+   */
+  imm_real rho;
+  /*
+   Diagonal of the disturbance input matrix N (scaled units; finite).
+   */
+  imm_real n[4];
+  /*
+   State scaling T \[rad/s, Pa, m, m/s per scaled unit\] (finite, > 0).
+   */
+  imm_real scale[4];
+  /*
+   Piston velocity of the design point \[m/s\] (finite).
+   */
+  imm_real design_velocity;
+  /*
+   1: `u = sat(u_d - K E)` (the default); 0: the paper's pure `u = sat(-K E)`.
+   */
+  uint32_t feedforward;
+  /*
+   Newton-Kleinman refinement steps of each Riccati solve (0..=255; default 1).
+   */
+  uint32_t refinement_steps;
+} ImmPaperDesign;
+
+/*
  Everything `imm_init` needs. Every bit pattern is a valid `ImmConfig` (integers, no C
  enums or bools), so a configuration read from flash or a bus cannot be undefined
  behaviour; `imm_init` validates every field. Start from `imm_config_default`.
@@ -658,6 +735,10 @@ typedef struct ImmConfig {
    unused otherwise.
    */
   imm_real gain[4];
+  /*
+   The paper designs' settings; unused by the other designs.
+   */
+  struct ImmPaperDesign paper;
 } ImmConfig;
 
 /*

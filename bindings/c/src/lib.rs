@@ -42,6 +42,8 @@ use imm_core::plant::{ImmParams, ImmServo, ParameterError};
 use imm_core::process::{InjectionPlant, MeltModel, ProcessError, ProcessParams};
 use imm_core::reference::{self, MAX_STAGES, ProfileError, Stage, VelocityProfile};
 use imm_core::reference::{HoldError, MAX_HOLD_STAGES};
+#[cfg(feature = "paper")]
+use imm_core::riccati::Options;
 use imm_core::{Real, rk4_step};
 use nalgebra::{SMatrix, SVector, Vector1};
 
@@ -310,6 +312,23 @@ pub enum ImmField {
     IMM_FIELD_CYCLE_PLANT_Y_MAX,
     /// `ImmCycleDesign::hold_gain` (not finite, or not stabilising the pressure loop's model).
     IMM_FIELD_CYCLE_HOLD_GAIN,
+    /// `ImmPaperDesign::q` (an entry not finite and >= 0).
+    IMM_FIELD_PAPER_Q,
+    /// `ImmPaperDesign::r` (not finite and > 0).
+    IMM_FIELD_PAPER_R,
+    /// `ImmPaperDesign::rho` (not finite and > 0; with `IMM_DESIGN_FAILED`: not above the
+    /// critical rho* of the design point, no stabilising H > 0).
+    IMM_FIELD_PAPER_RHO,
+    /// `ImmPaperDesign::n` (an entry not finite).
+    IMM_FIELD_PAPER_N,
+    /// `ImmPaperDesign::scale` (an entry not finite and > 0).
+    IMM_FIELD_PAPER_SCALE,
+    /// `ImmPaperDesign::design_velocity` (not finite).
+    IMM_FIELD_PAPER_DESIGN_VELOCITY,
+    /// `ImmPaperDesign::feedforward` (not 0 or 1).
+    IMM_FIELD_PAPER_FEEDFORWARD,
+    /// `ImmPaperDesign::refinement_steps` (above 255).
+    IMM_FIELD_PAPER_REFINEMENT_STEPS,
 }
 
 /// The plant parameters (`imm_core::plant::ImmParams` without the command limits, which are
@@ -355,6 +374,34 @@ pub struct ImmStage {
     pub stroke: imm_real,
 }
 
+/// The settings of the paper designs (`IMM_DESIGN_PAPER_EVERY_TICK`, `_WARM`, `_FROZEN`;
+/// imm-core's `Design`, eq. 25, docs/model.md section 5): the fields a machine file's
+/// `[controller]` sets (`imm-sim design MACHINE --emit c` writes them as `IMM_PAPER_DESIGN`);
+/// the rest of the design (design position 0.05 m, the Riccati solver's tolerances) is
+/// `Design::paper_default()`'s, the drive limits are `ImmConfig::u_min` / `u_max`.
+/// `imm_config_default` sets `Design::paper_default()`'s values. Validated only for a paper
+/// design, each field by its own `IMM_FIELD_PAPER_*`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImmPaperDesign {
+    /// Diagonal of the state weight Qs (scaled units; finite, >= 0).
+    pub q: [imm_real; 4],
+    /// Input weight r of eq. (25) (finite, > 0).
+    pub r: imm_real,
+    /// Robustness level rho of eq. (25) (finite, above rho* of the design point).
+    pub rho: imm_real,
+    /// Diagonal of the disturbance input matrix N (scaled units; finite).
+    pub n: [imm_real; 4],
+    /// State scaling T \[rad/s, Pa, m, m/s per scaled unit\] (finite, > 0).
+    pub scale: [imm_real; 4],
+    /// Piston velocity of the design point \[m/s\] (finite).
+    pub design_velocity: imm_real,
+    /// 1: `u = sat(u_d - K E)` (the default); 0: the paper's pure `u = sat(-K E)`.
+    pub feedforward: u32,
+    /// Newton-Kleinman refinement steps of each Riccati solve (0..=255; default 1).
+    pub refinement_steps: u32,
+}
+
 /// Everything `imm_init` needs. Every bit pattern is a valid `ImmConfig` (integers, no C
 /// enums or bools), so a configuration read from flash or a bus cannot be undefined
 /// behaviour; `imm_init` validates every field. Start from `imm_config_default`.
@@ -388,6 +435,8 @@ pub struct ImmConfig {
     /// Feedback gain K of `IMM_DESIGN_GAIN` \[V/(rad/s), V/Pa, V/m, V/(m/s)\] (finite);
     /// unused otherwise.
     pub gain: [imm_real; 4],
+    /// The paper designs' settings; unused by the other designs.
+    pub paper: ImmPaperDesign,
 }
 
 /// The robust design (`IMM_DESIGN_ROBUST`, `ConstrainedTracker20`) as constants designed
@@ -768,6 +817,70 @@ fn config_default() -> ImmConfig {
         stop: 1,
         stages: [ImmStage { velocity: 0.0, stroke: 0.0 }; MAX_STAGES],
         gain: DEFAULT_GAIN.map(|g| g as imm_real),
+        paper: paper_design_default(),
+    }
+}
+
+/// `Design::paper_default()`'s values of the fields of [`ImmPaperDesign`].
+fn paper_design_default() -> ImmPaperDesign {
+    let d = Design::<imm_real>::paper_default();
+    ImmPaperDesign {
+        q: d.q.into(),
+        r: d.r,
+        rho: d.rho,
+        n: d.n.into(),
+        scale: d.scale.into(),
+        design_velocity: d.design_velocity,
+        feedforward: u32::from(d.feedforward),
+        refinement_steps: u32::from(d.riccati.max_refinement_steps),
+    }
+}
+
+/// The paper design with gain `policy` for `cfg` (`cfg.paper`, the drive limits, the rest of
+/// `Design::paper_default()`), or the field of `cfg.paper` that cannot be one.
+#[cfg(feature = "paper")]
+fn paper_design_of(cfg: &ImmConfig, policy: GainPolicy) -> Result<Design<imm_real>, Bad> {
+    let p = &cfg.paper;
+    if p.feedforward > 1 {
+        return Err(invalid(ImmField::IMM_FIELD_PAPER_FEEDFORWARD));
+    }
+    let steps = u8::try_from(p.refinement_steps)
+        .map_err(|_| invalid(ImmField::IMM_FIELD_PAPER_REFINEMENT_STEPS))?;
+    let d = Design::<imm_real>::paper_default();
+    let design = Design {
+        q: SVector::from(p.q),
+        r: p.r,
+        rho: p.rho,
+        n: SVector::from(p.n),
+        scale: SVector::from(p.scale),
+        u_min: cfg.u_min,
+        u_max: cfg.u_max,
+        policy,
+        feedforward: p.feedforward == 1,
+        design_velocity: p.design_velocity,
+        riccati: Options { max_refinement_steps: steps, ..d.riccati },
+        ..d
+    };
+    design.validate().map_err(paper_error)?;
+    Ok(design)
+}
+
+/// The status and field of a paper design's error (`Design::validate`, `RobustTracker::new`).
+#[cfg(feature = "paper")]
+fn paper_error(e: DesignError) -> Bad {
+    use ImmField::*;
+    let field = match e {
+        DesignError::Q { .. } => IMM_FIELD_PAPER_Q,
+        DesignError::R => IMM_FIELD_PAPER_R,
+        DesignError::Rho | DesignError::RhoBelowCritical { .. } => IMM_FIELD_PAPER_RHO,
+        DesignError::N { .. } => IMM_FIELD_PAPER_N,
+        DesignError::Scale { .. } => IMM_FIELD_PAPER_SCALE,
+        DesignError::DesignPoint => IMM_FIELD_PAPER_DESIGN_VELOCITY,
+        e => return design_error(e),
+    };
+    match e {
+        DesignError::RhoBelowCritical { .. } => (ImmStatus::IMM_DESIGN_FAILED, field),
+        _ => invalid(field),
     }
 }
 
@@ -1533,14 +1646,14 @@ fn build_paper(
     if cfg.sensor_mask != IMM_SENSOR_ALL {
         return Err(invalid(ImmField::IMM_FIELD_SENSOR_MASK));
     }
-    let design = Design { policy, u_min: cfg.u_min, u_max: cfg.u_max, ..Design::paper_default() };
+    let design = paper_design_of(cfg, policy)?;
     // matched by reference: the tracker is copied once, from the result into `place`
     match &RobustTracker::new(plant, design) {
         Ok(t) => {
             place.put_paper(t, profile);
             Ok(())
         }
-        Err(e) => Err(design_error(*e)),
+        Err(e) => Err(paper_error(*e)),
     }
 }
 

@@ -64,7 +64,7 @@ fn nasty() -> impl Strategy<Value = imm_real> {
 }
 
 /// The last `ImmField` value.
-const LAST_FIELD: ImmField = ImmField::IMM_FIELD_CYCLE_HOLD_GAIN;
+const LAST_FIELD: ImmField = ImmField::IMM_FIELD_PAPER_REFINEMENT_STEPS;
 
 /// Ticks after a successful init with a mangled config.
 const TICKS: usize = 5;
@@ -223,7 +223,16 @@ fn invalid_fields_are_named() {
     let mut a = Buf::new(0);
     let mem = a.at(0);
     type Edit = fn(&mut ImmConfig);
-    let cases: [(Edit, ImmField); 8] = [
+    let cases: [(Edit, ImmField); 17] = [
+        (|c| c.paper.q[1] = -1.0, ImmField::IMM_FIELD_PAPER_Q),
+        (|c| c.paper.q[3] = imm_real::NAN, ImmField::IMM_FIELD_PAPER_Q),
+        (|c| c.paper.r = 0.0, ImmField::IMM_FIELD_PAPER_R),
+        (|c| c.paper.rho = imm_real::NAN, ImmField::IMM_FIELD_PAPER_RHO),
+        (|c| c.paper.n[2] = imm_real::INFINITY, ImmField::IMM_FIELD_PAPER_N),
+        (|c| c.paper.scale[0] = 0.0, ImmField::IMM_FIELD_PAPER_SCALE),
+        (|c| c.paper.design_velocity = imm_real::NAN, ImmField::IMM_FIELD_PAPER_DESIGN_VELOCITY),
+        (|c| c.paper.feedforward = 2, ImmField::IMM_FIELD_PAPER_FEEDFORWARD),
+        (|c| c.paper.refinement_steps = 256, ImmField::IMM_FIELD_PAPER_REFINEMENT_STEPS),
         (
             |c| {
                 c.design = IMM_DESIGN_GAIN;
@@ -258,6 +267,96 @@ fn invalid_fields_are_named() {
         // SAFETY: valid pointers; `mem` has more than `size` bytes.
         let s = unsafe { imm_init(mem, size, &cfg, &mut bad) };
         assert_eq!((s, bad), (ImmStatus::IMM_INVALID_FIELD, field as i32), "{field:?}");
+    }
+}
+
+/// A robustness level below the design point's rho* is a failed design naming `rho`; the
+/// paper settings are not checked for the other designs.
+#[test]
+fn paper_rho_below_critical_and_other_designs() {
+    let size = imm_controller_size();
+    let mut a = Buf::new(0);
+    let mem = a.at(0);
+    let mut cfg = unsafe_default();
+    cfg.paper.rho = 0.01;
+    let mut bad = -1;
+    // SAFETY: valid pointers; `mem` has more than `size` bytes.
+    let s = unsafe { imm_init(mem, size, &cfg, &mut bad) };
+    assert_eq!((s, bad), (ImmStatus::IMM_DESIGN_FAILED, ImmField::IMM_FIELD_PAPER_RHO as i32));
+    cfg.paper.r = imm_real::NAN;
+    cfg.design = IMM_DESIGN_GAIN;
+    // SAFETY: as above.
+    let s = unsafe { imm_init(mem, size, &cfg, &mut bad) };
+    assert_eq!((s, bad), (ImmStatus::IMM_OK, ImmField::IMM_FIELD_NONE as i32));
+}
+
+/// `ImmConfig::paper` is the design: with weights other than the defaults, every command of
+/// the C API's paper designs is bit-identical to imm-core's `RobustTracker` with the same
+/// `Design` (the rest `Design::paper_default()`), and differs from the default weights'.
+#[test]
+fn paper_settings_are_the_design() {
+    use imm_core::control::{Design, GainPolicy, RobustTracker};
+    use nalgebra::SVector;
+    let paper = ImmPaperDesign {
+        q: [0.02, 0.2, 2.0, 150.0],
+        r: 0.2,
+        rho: 20.0,
+        n: [1.0, 0.8, 1.0, 1.2],
+        scale: [50.0, 4.0e6, 0.1, 0.12],
+        design_velocity: 0.08,
+        feedforward: 1,
+        refinement_steps: 2,
+    };
+    let size = imm_controller_size();
+    let (mut a, mut b) = (Buf::new(0), Buf::new(0));
+    let (ma, mb) = (a.at(0), b.at(0));
+    let profile = imm_core::reference::vd1::<f64>();
+    for (design, policy) in [
+        (IMM_DESIGN_PAPER_EVERY_TICK, GainPolicy::EveryTick),
+        (IMM_DESIGN_PAPER_WARM, GainPolicy::Warm),
+        (IMM_DESIGN_PAPER_FROZEN, GainPolicy::Frozen),
+    ] {
+        let default_cfg = ImmConfig { design, ..unsafe_default() };
+        let cfg = ImmConfig { paper, ..default_cfg };
+        let d0 = Design::<f64>::paper_default();
+        let d = Design {
+            q: SVector::from(paper.q),
+            r: paper.r,
+            rho: paper.rho,
+            n: SVector::from(paper.n),
+            scale: SVector::from(paper.scale),
+            policy,
+            design_velocity: paper.design_velocity,
+            riccati: imm_core::riccati::Options { max_refinement_steps: 2, ..d0.riccati },
+            ..d0
+        };
+        let plant = imm_core::ImmServo::new(imm_core::ImmParams::<f64>::default()).unwrap();
+        let mut t = RobustTracker::new(plant, d).unwrap();
+        // SAFETY: valid pointers; both buffers have more than `size` bytes.
+        unsafe {
+            assert_eq!(imm_init(ma, size, &cfg, ptr::null_mut()), ImmStatus::IMM_OK);
+            assert_eq!(imm_init(mb, size, &default_cfg, ptr::null_mut()), ImmStatus::IMM_OK);
+        }
+        let mut differs = 0;
+        for k in 0..400 {
+            let time = cfg.ts * k as f64;
+            let r = t.reference(&profile.sample(time));
+            // off the reference, so that the gain matters
+            let y = r.x.map(|v| v * (1.0 + 0.01 * (k as f64 * 0.1).sin()));
+            let o = t.update(&y, &r);
+            let (mut oa, mut ob) =
+                (std::mem::MaybeUninit::uninit(), std::mem::MaybeUninit::uninit());
+            let ys: [f64; 4] = y.into();
+            // SAFETY: initialised memory, 4 measurements, writable outputs.
+            let (ua, ub) = unsafe {
+                assert_eq!(imm_tick(ma, ys.as_ptr(), time, oa.as_mut_ptr()), ImmStatus::IMM_OK);
+                assert_eq!(imm_tick(mb, ys.as_ptr(), time, ob.as_mut_ptr()), ImmStatus::IMM_OK);
+                (oa.assume_init().u, ob.assume_init().u)
+            };
+            assert_eq!(ua.to_bits(), o.u.to_bits(), "{design} tick {k}");
+            differs += usize::from(ua != ub);
+        }
+        assert!(differs > 100, "{design}: the weights changed {differs} of 400 commands");
     }
 }
 

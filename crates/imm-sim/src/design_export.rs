@@ -219,6 +219,16 @@ pub struct Margins {
 pub struct PaperExport {
     /// Design-point gain K of eq. (25) \[V/(rad/s), V/Pa, V/m, V/(m/s)\].
     pub gain: [f64; 4],
+    /// Diagonal of the state weight Qs (scaled units).
+    pub q: [f64; 4],
+    /// Input weight r of eq. (25).
+    pub r: f64,
+    /// Diagonal of the disturbance input matrix N (scaled units).
+    pub n: [f64; 4],
+    /// `u = sat(u_d - K E)` (`true`) or the paper's pure `u = sat(-K E)`.
+    pub feedforward: bool,
+    /// Newton-Kleinman refinement steps of each Riccati solve.
+    pub refinement_steps: u8,
     /// State scaling T (rad/s, Pa, m, m/s per scaled unit).
     pub scale: [f64; 4],
     /// Drive limits \[V\].
@@ -430,6 +440,11 @@ pub fn design(m: &Machine) -> Result<DesignExport, ExportError> {
     let ks = SMatrix::<f64, 1, 4>::from_fn(|_, j| kp[j] * d.scale[j]);
     let paper = PaperExport {
         gain: row(&kp),
+        q: d.q.into(),
+        r: d.r,
+        n: d.n.into(),
+        feedforward: d.feedforward,
+        refinement_steps: d.riccati.max_refinement_steps,
         scale: d.scale.into(),
         u_min: d.u_min,
         u_max: d.u_max,
@@ -786,18 +801,21 @@ pub fn emit(e: &DesignExport, fmt: Emit) -> Result<String, ExportError> {
 /// `imm_control.h` first (guarded by `IMM_CONTROL_H`); the f32 values under `IMM_TARGET_NONE`
 /// (each rounded from f64 as `T::of_f64` does), the f64 values otherwise. Also, unguarded,
 /// `#define IMM_TS_F64`, the period as a double literal (for tick counts computed at compile
-/// time as the Rust firmware computes them in f64).
+/// time as the Rust firmware computes them in f64). Under the same guards `static const
+/// ImmPaperDesign IMM_PAPER_DESIGN`: the paper design's `[controller]` settings for
+/// `ImmConfig::paper` (q, r, rho, n, scale, design velocity, feedforward, refinement steps;
+/// the f32 values rounded from f64 as the Rust firmware's `T::of_f64`).
 fn c_plant(e: &DesignExport) -> String {
     let p = &e.plant;
     let mut s = String::new();
     writeln!(
         s,
-        "\n/* The machine's axis, drive limits [V] and control period [s]: ImmConfig's plant,"
+        "\n/* The machine's axis, drive limits [V], control period [s] and paper design: ImmConfig's plant,"
     )
     .unwrap();
     writeln!(
         s,
-        " * u_min, u_max, ts (bindings/c, imm_control.h); IMM_TS_F64 the period in double, for"
+        " * u_min, u_max, ts, paper (bindings/c, imm_control.h); IMM_TS_F64 the period in double, for"
     )
     .unwrap();
     writeln!(s, " * compile-time tick counts. */").unwrap();
@@ -827,6 +845,27 @@ fn c_plant(e: &DesignExport) -> String {
         for (n, v) in [("U_MIN", p.u_min), ("U_MAX", p.u_max), ("TS", e.ts)] {
             writeln!(s, "static const imm_real IMM_PLANT_{n} = {};", lit(v)).unwrap();
         }
+        let d = &e.paper;
+        let arr = |v: &[f64; 4]| {
+            let x: Vec<String> = v.iter().map(|&x| lit(x)).collect();
+            format!("{{{}}}", x.join(", "))
+        };
+        let paper = [
+            format!("    .q = {}", arr(&d.q)),
+            format!("    .r = {}", lit(d.r)),
+            format!("    .rho = {}", lit(d.rho)),
+            format!("    .n = {}", arr(&d.n)),
+            format!("    .scale = {}", arr(&d.scale)),
+            format!("    .design_velocity = {}", lit(d.design_velocity)),
+            format!("    .feedforward = {}u", u8::from(d.feedforward)),
+            format!("    .refinement_steps = {}u", d.refinement_steps),
+        ];
+        writeln!(
+            s,
+            "static const ImmPaperDesign IMM_PAPER_DESIGN = {{\n{}\n}};",
+            paper.join(",\n")
+        )
+        .unwrap();
     }
     writeln!(s, "#endif /* IMM_TARGET_NONE */").unwrap();
     writeln!(s, "#endif /* IMM_CONTROL_H */").unwrap();

@@ -131,6 +131,7 @@ fn check_machine(machine: &Path, dir: &Path) -> DesignExport {
         "#include \"imm_control.h\"\n#include \"imm_design.h\"\n\
          int main(void) {\n  ImmConfig cfg;\n  imm_config_default(&cfg);\n  cfg.plant = IMM_PLANT;\n\
          cfg.u_min = IMM_PLANT_U_MIN;\n  cfg.u_max = IMM_PLANT_U_MAX;\n  cfg.ts = IMM_PLANT_TS;\n\
+         cfg.paper = IMM_PAPER_DESIGN;\n\
          return IMM_ROBUST_DESIGN.k[19][3] > 0 && \
          IMM_CYCLE_DESIGN.hold_gain[2] > 0 && cfg.ts > 0 ? 0 : 1;\n}\n",
     )
@@ -145,6 +146,21 @@ fn check_machine(machine: &Path, dir: &Path) -> DesignExport {
         assert!(header.contains(&format!("IMM_PLANT_{n} = {:?}f;", v as f32)), "{n}");
         assert!(header.contains(&format!("IMM_PLANT_{n} = {v:?};")), "{n}");
     }
+    // the paper design's settings for ImmConfig::paper: f32 (target) and f64 (host) values
+    let d = &inproc.paper;
+    for (n, v) in [("r", d.r), ("rho", d.rho), ("design_velocity", d.design_velocity)] {
+        assert!(header.contains(&format!("    .{n} = {:?}f,", v as f32)), "{n}");
+        assert!(header.contains(&format!("    .{n} = {v:?},")), "{n}");
+    }
+    for (n, v) in [("q", d.q), ("n", d.n), ("scale", d.scale)] {
+        let f32s: Vec<String> = v.iter().map(|x| format!("{:?}f", *x as f32)).collect();
+        let f64s: Vec<String> = v.iter().map(|x| format!("{x:?}")).collect();
+        assert!(header.contains(&format!("    .{n} = {{{}}},", f32s.join(", "))), "{n}");
+        assert!(header.contains(&format!("    .{n} = {{{}}},", f64s.join(", "))), "{n}");
+    }
+    let ff = u8::from(d.feedforward);
+    assert!(header.contains(&format!("    .feedforward = {ff}u,")));
+    assert!(header.contains(&format!("    .refinement_steps = {}u\n", d.refinement_steps)));
     for target in [false, true] {
         let o = Command::new("cc")
             .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-fsyntax-only", "-I"])
@@ -201,6 +217,27 @@ fn unshipped_heavier_machine_exports_all_formats() {
             .unwrap();
     assert!(e.paper.gain != d.paper.gain);
     assert!(e.robust.unwrap().k_inf != d.robust.unwrap().k_inf);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A machine whose `[controller]` sets weights other than the paper design's defaults: its
+/// export carries them (JSON, and `IMM_PAPER_DESIGN` for the C API, checked by
+/// `check_machine`).
+#[test]
+fn unshipped_weights_machine_exports_its_paper_design() {
+    let dir = tmp("weights");
+    let path = dir.join("weights.toml");
+    let text = "name = \"weights\"\n[controller]\ndesign = \"robust\"\n\
+                q = [0.02, 0.2, 2.0, 150.0]\nr = 0.2\nrho = 20.0\nn = [1.0, 0.8, 1.0, 1.2]\n\
+                scale = [50.0, 4.0e6, 0.1, 0.12]\ndesign_velocity = 0.08\nfeedforward = false\n\
+                refinement_steps = 2\n[estimator]\n\
+                sensors = [\"speed\", \"pressure\", \"position\", \"velocity\"]\n";
+    std::fs::write(&path, text).unwrap();
+    let e = check_machine(&path, &dir);
+    let p = &e.paper;
+    assert_eq!((p.q, p.r, p.rho), ([0.02, 0.2, 2.0, 150.0], 0.2, 20.0));
+    assert_eq!((p.n, p.scale), ([1.0, 0.8, 1.0, 1.2], [50.0, 4.0e6, 0.1, 0.12]));
+    assert_eq!((p.design_velocity, p.feedforward, p.refinement_steps), (0.08, false, 2));
     let _ = std::fs::remove_dir_all(dir);
 }
 

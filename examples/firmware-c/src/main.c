@@ -5,7 +5,8 @@
  * Scenario (as scenario.rs): the machine of design.h (written at build time by `imm-sim design
  * MACHINE --emit c`, MACHINE the IMM_MACHINE of the Rust firmware's build, default
  * machines/default.toml): its plant IMM_PLANT, drive limits IMM_PLANT_U_MIN/_MAX and control
- * period TS = IMM_TS (0.5 ms for the default machine), in controller and simulated plant;
+ * period TS = IMM_TS (0.5 ms for the default machine), in controller and simulated plant, and
+ * its paper design's [controller] settings IMM_PAPER_DESIGN (ImmConfig::paper);
  * profile vd1, the plant advanced by the library's own RK4 (imm_plant_step: SUBSTEPS = TS / H
  * steps of H = 0.1 ms per tick, zero-order hold), TICKS = 1.82 s / TS ticks (3640 at 0.5 ms),
  * starting on the flat reference at rest (imm_reference_state at t = 0).
@@ -18,9 +19,8 @@
  * Policies (per image: the script defines FW_GAIN, FW_PAPER, FW_ROBUST, FW_CYCLE for those the
  * image's library was built with):
  *   frozen_gain  IMM_DESIGN_GAIN with the Rust firmware's FROZEN_GAIN_SI
- *   every_tick   IMM_DESIGN_PAPER_EVERY_TICK, designed on the target by imm_init (the C API's
- *                paper design has the default weights: a machine whose [controller] sets
- *                others gives the Rust firmware another design)
+ *   every_tick   IMM_DESIGN_PAPER_EVERY_TICK, designed on the target by imm_init with the
+ *                machine's weights (IMM_PAPER_DESIGN), as the Rust firmware's build.rs
  *   warm         IMM_DESIGN_PAPER_WARM, designed on the target by imm_init
  *   constrained  IMM_DESIGN_ROBUST loaded by imm_init_robust_stored from the exported constants
  *                IMM_ROBUST_DESIGN of design.h (with its sensors and pressure limit):
@@ -247,8 +247,8 @@ static uint32_t check(const Stats *s) {
     return m;
 }
 
-/* The machine's configuration: imm_config_default with the plant, drive limits and control
- * period of design.h. */
+/* The machine's configuration: imm_config_default with the plant, drive limits, control
+ * period and paper design settings of design.h. */
 static ImmStatus machine_config(ImmConfig *cfg) {
     ImmStatus st = imm_config_default(cfg);
     if (st != IMM_OK) return st;
@@ -256,6 +256,7 @@ static ImmStatus machine_config(ImmConfig *cfg) {
     cfg->u_min = IMM_PLANT_U_MIN;
     cfg->u_max = IMM_PLANT_U_MAX;
     cfg->ts = IMM_PLANT_TS;
+    cfg->paper = IMM_PAPER_DESIGN;
     return IMM_OK;
 }
 
