@@ -51,7 +51,7 @@ fi
 #    effect on rmse_v: 2.3e-7 m/s (6.5 %) for the frozen gain. TOL_ABS = 5e-7 m/s covers the
 #    plant's share with a 2x margin, TOL_REL = 5 % the controller's own f32 rounding.
 #    The cycle (policy cycle) runs controller and plant in f32 against both in f64: measured
-#    |diff| 3.6e-6 m/s on a fill RMSE of 2.5e-4 m/s (1.4 %), inside TOL_REL.
+#    |diff| 1.7e-7 m/s on a fill RMSE of 1.6e-4 m/s (0.11 %), inside TOL_REL.
 # 2. target f32 vs host f32, relative TOL_F32 = 1e-4: same IEEE-754 operations in the same order
 #    (no fast-math, no FMA contraction), so the runs agree to the printed digits (measured:
 #    identical); this is the tight check that the port (gain, timing, reference, start) is right.
