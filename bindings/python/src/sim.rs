@@ -1,7 +1,6 @@
 //! Scenarios, closed-loop simulation and Monte Carlo sweeps.
 
 use crate::errors::{Fail, IntoPy, Res, scenario as scenario_fail};
-use imm_sim::SimConfig;
 use imm_sim::TickRecord;
 use imm_sim::log::LogOptions;
 use imm_sim::run::{CycleKeys, RunError, run_scenario};
@@ -138,27 +137,15 @@ pub fn simulate<'py>(
 fn varies(names: &[String], lo: &[f64], hi: &[f64]) -> Res<Vec<Vary>> {
     let mut out = Vec::with_capacity(names.len());
     for ((n, &l), &h) in names.iter().zip(lo).zip(hi) {
-        if !(l.is_finite() && h.is_finite() && l <= h) {
-            return Err(Fail::new(
-                "SweepError",
-                format!(
+        let v = Vary::new(n, l, h).map_err(|e| {
+            let msg = match e {
+                SweepError::BadRange(_) => format!(
                     "vary[{n:?}]: the range must be (lo, hi) with finite lo <= hi, got ({l}, {h})"
                 ),
-            )
-            .with("field", n.as_str()));
-        }
-        let v = Vary { name: n.clone(), lo: l, hi: h };
-        let mut probe = SimConfig::nominal("probe", imm_core::reference::vd1());
-        if !v.apply(&mut probe, l) {
-            return Err(Fail::new(
-                "SweepError",
-                format!(
-                    "vary: unknown parameter {n:?} (plant: kv td beta_e vg a1 dp ct bp k mt fl \
-                     u_min u_max; prefix model. for the controller's model)"
-                ),
-            )
-            .with("field", n.as_str()));
-        }
+                other => other.to_string().replace("--vary: ", "vary: "),
+            };
+            Fail::new("SweepError", msg).with("field", n.as_str())
+        })?;
         out.push(v);
     }
     Ok(out)
@@ -204,6 +191,10 @@ pub fn sweep(
                 Fail::new("SweepError", e.to_string()).with("field", "first_index")
             }
             SweepError::ThreadPool(_) => Fail::new("SimulationError", e.to_string()),
+            SweepError::NotACycle(ref n) => {
+                Fail::new("SweepError", e.to_string().replace("--vary: ", "vary: "))
+                    .with("field", n.as_str())
+            }
             other => Fail::new("SweepError", other.to_string()),
         })?;
         serde_json::to_string(&s).map_err(|e| Fail::new("SweepError", e.to_string()))

@@ -74,3 +74,28 @@ def test_axis_run_has_no_cycle() -> None:
     assert res.cycle == {}
     assert set(res.phase.tolist()) == {"none"}
     assert np.all(np.isnan(res.p_m)) and not res.pressure_limited.any()
+
+
+def test_sweep_of_process_parameters(imm_sim_bin: Path) -> None:
+    """A sweep over the melt's bulk modulus: every sample's cycle metrics, their statistics in
+    the summary, both the CLI's ``sweep --json``."""
+    path = SCENARIOS / "cycle_plate_two_stage.toml"
+    vary = {"process.beta_m": (1.05e9, 1.95e9), "model_process.r0": (3.36e11, 6.24e11)}
+    res = ic.sweep(path, vary, samples=2, seed=7, threads=1)
+    assert res.status == "ok" and res.ok.all()
+    assert res.cycle_runs is not None and len(res.cycle_runs) == 2
+    fills = []
+    for run in res.cycle_runs:
+        assert run is not None and CYCLE_KEYS <= set(run)
+        fills.append(run["fill_velocity_rmse"])
+    assert res.summary["cycle"]["fill_velocity_rmse"]["worst"] == max(fills)
+    args = [str(imm_sim_bin), "sweep", str(path), "--samples", "2", "--seed", "7", "--json"]
+    for k, (lo, hi) in vary.items():
+        args += ["--vary", f"{k}={lo!r}:{hi!r}"]
+    out = subprocess.run(args, check=True, capture_output=True, text=True)
+    cli: Dict[str, Any] = json.loads(out.stdout)
+    assert cli["cycle_runs"] == res.cycle_runs
+    assert np.array_equal(np.asarray(cli["values"]).reshape(2, 2), res.values)
+    # an axis scenario has no cycle runs
+    axis = ic.sweep({"reference": {"setpoint": 0.05, "duration": 0.05}}, {"mt": (40.0, 60.0)}, samples=1)
+    assert axis.cycle_runs is None and "cycle" not in axis.summary

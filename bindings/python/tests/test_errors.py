@@ -213,6 +213,8 @@ SWEEP_BAD: Dict[str, Any] = {
     "not a pair": (dict(vary={"mt": 3.0}), TypeError),
     "empty": (dict(vary={}), TypeError),
     "zero samples": (dict(vary={"mt": (40.0, 60.0)}, samples=0), ic.SweepError),
+    "unknown process name": (dict(vary={"process.nonsense": (1.0, 2.0)}), ic.SweepError),
+    "process name without a cycle": (dict(vary={"process.beta_m": (1e9, 2e9)}), ic.SweepError),
 }
 
 

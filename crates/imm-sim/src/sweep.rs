@@ -93,10 +93,22 @@ impl Vary {
         let (lo, hi) = range.split_once(':').ok_or_else(|| SweepError::BadRange(s.into()))?;
         let lo: f64 = lo.trim().parse().map_err(|_| SweepError::BadRange(s.into()))?;
         let hi: f64 = hi.trim().parse().map_err(|_| SweepError::BadRange(s.into()))?;
+        Self::new(name.trim(), lo, hi).map_err(|e| match e {
+            SweepError::BadRange(_) => SweepError::BadRange(s.into()),
+            other => other,
+        })
+    }
+
+    /// The range `[lo, hi]` of parameter `name`, checked as [`Vary::parse`] checks it.
+    ///
+    /// # Errors
+    /// [`SweepError::BadRange`] (not finite `lo <= hi`; it carries `name`) or
+    /// [`SweepError::UnknownParameter`].
+    pub fn new(name: &str, lo: f64, hi: f64) -> Result<Self, SweepError> {
         if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return Err(SweepError::BadRange(s.into()));
+            return Err(SweepError::BadRange(name.into()));
         }
-        let v = Vary { name: name.trim().to_string(), lo, hi };
+        let v = Vary { name: name.to_string(), lo, hi };
         if v.process_field().is_some() {
             return Ok(v);
         }

@@ -791,6 +791,11 @@ class SweepResult:
     #: ``"ok"``, ``"degraded"`` (a sample failed or is degraded) or ``"failed"`` (none ran):
     #: the meaning of ``imm-sim sweep``'s exit code 0, 3 or 4.
     status: str = "ok"
+    #: Injection cycles only (``None`` otherwise): every sample's cycle metrics as ``imm-sim
+    #: run --json`` writes them (``fill_velocity_rmse`` [m/s], ``switchover_position`` [m],
+    #: ``peak_pressure`` [Pa], ``hold_pressure_rmse`` [Pa], ...), ``None`` for a failed sample.
+    #: Their statistics are ``summary["cycle"]``.
+    cycle_runs: Optional[List[Optional[Dict[str, Any]]]] = None
 
     @property
     def indices(self) -> NDArray[np.uint64]:
@@ -820,7 +825,9 @@ def sweep(
     threads: Optional[int] = None,
 ) -> SweepResult:
     """Monte Carlo over uniform ranges ``vary = {"mt": (40, 80), "model.kv": (90, 110)}`` (plant
-    parameters; prefix ``model.`` for the controller's model): samples ``first_index ..
+    parameters; prefix ``model.`` for the controller's model; on an injection cycle also
+    ``process.NAME`` and ``model_process.NAME``, NAME one of ``a_s v_s0 beta_m v_c r0 r1
+    knee``, for the simulated and the modelled melt and cavity): samples ``first_index ..
     first_index + samples`` run in parallel in Rust, on a thread pool of their own of
     ``threads`` threads (``None``: every core), with the GIL released.
 
@@ -875,6 +882,7 @@ def sweep(
     failed = raw.pop("failed")
     degraded = raw.pop("degraded")
     status = str(raw.pop("status"))
+    cycle_runs: Optional[List[Optional[Dict[str, Any]]]] = raw.pop("cycle_runs", None)
     for key in ("schema_version", "names", "lo", "hi", "completed"):
         raw.pop(key, None)
     return SweepResult(
@@ -889,6 +897,7 @@ def sweep(
         failed=failed,
         degraded=degraded,
         status=status,
+        cycle_runs=cycle_runs,
     )
 
 
