@@ -187,15 +187,7 @@ pub fn stored<T: Real>(
     hold_gain: &[f32; 3],
 ) -> Result<CycleController20<T>, SetupError> {
     let c = |v: f32| T::of_f64(f64::from(v));
-    let cache = ConstrainedCache {
-        phi: SMatrix::<T, 4, 4>::from_fn(|i, j| c(k.phi[i][j])),
-        gamma: SVector::<T, 4>::from_fn(|i, _| c(k.gamma[i])),
-        k_inf: SMatrix::<T, 1, 4>::from_fn(|_, j| c(k.k_inf[j])),
-        k: k.k.map(|row| SMatrix::<T, 1, 4>::from_fn(|_, j| c(row[j]))),
-        inv_quu: k.inv_quu.map(c),
-    };
-    let kalman = SMatrix::<T, 5, 4>::from_fn(|i, j| c(k.kalman[i][j]));
-    let transition = k.transition.map(|p| SMatrix::<T, 5, 5>::from_fn(|i, j| c(p[i][j])));
+    let (cache, kalman, transition) = k.parts();
     from_parts(m, cache, kalman, transition, hold_gain.map(c))
 }
 

@@ -216,6 +216,30 @@ pub struct ConstrainedConstants {
     pub transition: Option<[[f32; 5]; 5]>,
 }
 
+/// The stored constants as the tracker's parts: ADMM cache, Kalman gain and (with the mass
+/// estimate) the observer's transition, in `T` (f32 -> f64 -> T, exact for f32 and f64).
+pub type ConstrainedParts<T> =
+    (ConstrainedCache<T, DEFAULT_HORIZON>, SMatrix<T, 5, 4>, Option<SMatrix<T, 5, 5>>);
+
+impl ConstrainedConstants {
+    /// The constants in `T`, for `ConstrainedTracker::with_cache` (and the cycle's
+    /// `from_parts`).
+    pub fn parts<T: Real>(&self) -> ConstrainedParts<T> {
+        let k = self;
+        let c = |v: f32| T::of_f64(f64::from(v));
+        let cache = ConstrainedCache {
+            phi: SMatrix::<T, 4, 4>::from_fn(|i, j| c(k.phi[i][j])),
+            gamma: SVector::<T, 4>::from_fn(|i, _| c(k.gamma[i])),
+            k_inf: SMatrix::<T, 1, 4>::from_fn(|_, j| c(k.k_inf[j])),
+            k: k.k.map(|row| SMatrix::<T, 1, 4>::from_fn(|_, j| c(row[j]))),
+            inv_quu: k.inv_quu.map(c),
+        };
+        let kalman = SMatrix::<T, 5, 4>::from_fn(|i, j| c(k.kalman[i][j]));
+        let transition = k.transition.map(|p| SMatrix::<T, 5, 5>::from_fn(|i, j| c(p[i][j])));
+        (cache, kalman, transition)
+    }
+}
+
 /// The constrained tracker from constants designed offline ([`ConstrainedConstants`]):
 /// nothing is solved on the target.
 ///
@@ -227,15 +251,6 @@ pub fn constrained_stored<T: Real>(
     m: &Machine,
     k: &ConstrainedConstants,
 ) -> Result<ConstrainedTracker20<T>, DesignError> {
-    let c = |v: f32| T::of_f64(f64::from(v));
-    let cache = ConstrainedCache {
-        phi: SMatrix::<T, 4, 4>::from_fn(|i, j| c(k.phi[i][j])),
-        gamma: SVector::<T, 4>::from_fn(|i, _| c(k.gamma[i])),
-        k_inf: SMatrix::<T, 1, 4>::from_fn(|_, j| c(k.k_inf[j])),
-        k: k.k.map(|row| SMatrix::<T, 1, 4>::from_fn(|_, j| c(row[j]))),
-        inv_quu: k.inv_quu.map(c),
-    };
-    let kalman = SMatrix::<T, 5, 4>::from_fn(|i, j| c(k.kalman[i][j]));
-    let transition = k.transition.map(|p| SMatrix::<T, 5, 5>::from_fn(|i, j| c(p[i][j])));
+    let (cache, kalman, transition) = k.parts();
     ConstrainedTracker20::with_cache(*plant, m.constrained_design::<T>(), cache, kalman, transition)
 }
